@@ -6,6 +6,12 @@ into such a dataclass: nested tables map to nested dataclass fields, lists to tu
 unknown key is a :class:`~pipeline.errors.ConfigError` that names the key, the file and the
 valid keys. The CLI only picks the file, the seed and the output; everything else lives here.
 
+A numeric field declares its accepted range once, with its default: ``rate: float =
+bounded(240.0, ge=1, le=10000, unit="Hz")``; the section's ``__post_init__`` calls
+:func:`check_bounds` (one generic check and message, ``sensing.rate [Hz] must be in [1, 10000],
+got 0.5``) and :func:`require` only for what a range cannot say (a relation between fields, a
+choice of names).
+
 Stage configurations are defined in their stage packages (``pipeline.seds.config`` ...) with
 the helpers of this module, so that there is one place per concept.
 """
@@ -13,13 +19,14 @@ the helpers of this module, so that there is one place per concept.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import tomllib
 import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 from pipeline.errors import ConfigError
 
@@ -154,3 +161,83 @@ def require(cond: bool, message: str) -> None:
     """Raise :class:`ConfigError` with ``message`` unless ``cond``; for ``__post_init__`` checks."""
     if not cond:
         raise ConfigError(message)
+
+
+@dataclasses.dataclass(frozen=True)
+class Bounds:
+    """The accepted values of a numeric config field, or of every entry of a tuple field.
+
+    ``ge``/``gt``: lower bound (inclusive/exclusive), ``le``/``lt``: upper bound (at most one of
+    each pair); ``finite``: also
+    refuse ±inf (NaN fails every bound anyway); ``unit`` and ``note`` only go into the message.
+    A field whose value is None (an optional field left out) is not checked.
+    """
+
+    ge: float | None = None
+    gt: float | None = None
+    le: float | None = None
+    lt: float | None = None
+    finite: bool = False
+    unit: str = ""
+    note: str = ""
+
+    def accepts(self, v: float) -> bool:
+        """Whether the number ``v`` is inside the bounds."""
+        return (
+            (not self.finite or math.isfinite(v))
+            and (self.ge is None or v >= self.ge)
+            and (self.gt is None or v > self.gt)
+            and (self.le is None or v <= self.le)
+            and (self.lt is None or v < self.lt)
+        )
+
+    def describe(self) -> str:
+        """The bounds in words: ``in [1, 100]``, ``in (0, 1)``, ``> 0``, ``>= 0 and finite``, ``finite``."""
+        low = [(b, op, v) for b, op, v in (("(", ">", self.gt), ("[", ">=", self.ge)) if v is not None]
+        high = [(b, op, v) for b, op, v in ((")", "<", self.lt), ("]", "<=", self.le)) if v is not None]
+        if low and high:  # finite by itself
+            return f"in {low[0][0]}{_num(low[0][2])}, {_num(high[0][2])}{high[0][0]}"
+        text = " ".join(f"{op} {_num(v)}" for _, op, v in low + high)
+        if self.finite:
+            return f"{text} and finite" if text else "finite"
+        return text
+
+
+def _num(v: float) -> str:
+    return str(v) if isinstance(v, int) else f"{v:g}"
+
+
+def bounded(
+    default: T,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    finite: bool = False,
+    unit: str = "",
+    note: str = "",
+) -> T:
+    """A dataclass field with ``default`` whose value (each entry of a tuple) must lie within
+    the given :class:`Bounds`; :func:`check_bounds` checks it."""
+    bounds = Bounds(ge=ge, gt=gt, le=le, lt=lt, finite=finite, unit=unit, note=note)
+    return cast(T, dataclasses.field(default=default, metadata={"bounds": bounds}))
+
+
+def check_bounds(obj: Any, section: str = "") -> None:
+    """Raise :class:`ConfigError` for the first field of dataclass ``obj`` outside its declared
+    :func:`bounded` range; the message names it as ``section.field`` (plain ``field`` at the top)."""
+    for f in dataclasses.fields(obj):
+        b: Bounds | None = f.metadata.get("bounds")
+        value = getattr(obj, f.name)
+        if b is None or value is None:
+            continue
+        entries = value if isinstance(value, tuple) else (value,)
+        if all(b.accepts(v) for v in entries):
+            continue
+        name = f"{section}.{f.name}" if section else f.name
+        unit = f" [{b.unit}]" if b.unit else ""
+        each = " (every entry)" if isinstance(value, tuple) else ""
+        note = f" {b.note}" if b.note else ""
+        shown = list(value) if isinstance(value, tuple) else value
+        raise ConfigError(f"{name}{unit} must be {b.describe()}{each}{note}, got {shown}")

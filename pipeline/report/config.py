@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import require
+from pipeline.config import bounded, check_bounds
 
 
 @dataclass(frozen=True)
@@ -23,29 +23,18 @@ class ReportConfig:
     keyframes : MuJoCo keyframes per rendered trial (0: none); keyframe_width/height in pixels.
     """
 
-    viewer_trials_per_mode: int = 4
-    path_points: int = 160
-    snapshots: int = 3
-    envelope_grid: tuple[int, int] = (28, 14)
-    streamline_seeds: int = 12
-    streamline_steps: int = 36
-    rollout_dt: float = 0.01
-    rollout_steps: int = 600
-    cloud_points: int = 1500
-    keyframes: int = 4
-    keyframe_width: int = 320
-    keyframe_height: int = 240
+    viewer_trials_per_mode: int = bounded(4, ge=1, le=100)
+    path_points: int = bounded(160, ge=10, le=5000)
+    snapshots: int = bounded(3, ge=1, le=10)
+    envelope_grid: tuple[int, int] = bounded((28, 14), ge=6, le=200)
+    streamline_seeds: int = bounded(12, ge=2, le=60)
+    streamline_steps: int = bounded(36, ge=2, le=1000)
+    rollout_dt: float = bounded(0.01, gt=0, le=1.0, unit="s")
+    rollout_steps: int = bounded(600, ge=1, le=100000)
+    cloud_points: int = bounded(1500, ge=10, le=200000)
+    keyframes: int = bounded(4, ge=0, le=12, note="(0: none)")
+    keyframe_width: int = bounded(320, ge=32, le=1920, unit="px")
+    keyframe_height: int = bounded(240, ge=32, le=1080, unit="px")
 
     def __post_init__(self) -> None:
-        require(1 <= self.viewer_trials_per_mode <= 100, "viewer_trials_per_mode must be in 1..100")
-        require(10 <= self.path_points <= 5000, "path_points must be in 10..5000")
-        require(1 <= self.snapshots <= 10, "snapshots must be in 1..10")
-        require(all(6 <= n <= 200 for n in self.envelope_grid), "envelope_grid entries must be in 6..200")
-        require(2 <= self.streamline_seeds <= 60, "streamline_seeds must be in 2..60")
-        require(2 <= self.streamline_steps <= 1000, "streamline_steps must be in 2..1000")
-        require(0 < self.rollout_dt <= 1.0, "rollout_dt must be in (0, 1] s")
-        require(1 <= self.rollout_steps <= 100000, "rollout_steps must be in 1..100000")
-        require(10 <= self.cloud_points <= 200000, "cloud_points must be in 10..200000")
-        require(0 <= self.keyframes <= 12, "keyframes must be in 0..12 (0: none)")
-        require(32 <= self.keyframe_width <= 1920, "keyframe_width must be in 32..1920 px")
-        require(32 <= self.keyframe_height <= 1080, "keyframe_height must be in 32..1080 px")
+        check_bounds(self)

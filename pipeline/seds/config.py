@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from pipeline.config import require
+from pipeline.config import bounded, check_bounds, require
 
 
 @dataclass(frozen=True)
@@ -26,24 +26,19 @@ class GatingConfig:
     n-th sample so that at most this many are used (BIC search cost).
     """
 
-    n_components: int = 14
-    k_min: int = 2
-    k_max: int = 12
-    reg_covar: float = 3e-3
-    direction_weight: float = 0.0
-    max_points: int = 2000
-    n_init: int = 1
-    max_iter: int = 200
+    n_components: int = bounded(14, ge=0, note="(0: choose K by BIC)")
+    k_min: int = bounded(2, ge=1)
+    k_max: int = bounded(12, le=64)
+    reg_covar: float = bounded(3e-3, gt=0)
+    direction_weight: float = bounded(0.0, ge=0)
+    max_points: int = bounded(2000, ge=10)
+    n_init: int = bounded(1, ge=1)
+    max_iter: int = bounded(200, ge=1)
     seed: int = 0
 
     def __post_init__(self) -> None:
-        require(self.n_components >= 0, "gating.n_components must be >= 0 (0: choose K by BIC)")
-        require(1 <= self.k_min <= self.k_max, "gating.k_min must satisfy 1 <= k_min <= k_max")
-        require(self.k_max <= 64, "gating.k_max must be <= 64")
-        require(self.reg_covar > 0, "gating.reg_covar must be > 0")
-        require(self.direction_weight >= 0, "gating.direction_weight must be >= 0")
-        require(self.n_init >= 1 and self.max_iter >= 1, "gating.n_init and gating.max_iter must be >= 1")
-        require(self.max_points >= 10, "gating.max_points must be >= 10")
+        check_bounds(self, "gating")
+        require(self.k_min <= self.k_max, "gating.k_min must be <= gating.k_max")
 
 
 @dataclass(frozen=True)
@@ -63,18 +58,14 @@ class DynamicsConfig:
     """
 
     lyapunov: Literal["learned", "identity"] = "learned"
-    eps: float = 0.05
-    pqlf_weight: float = 1e-4
-    p_min_eig: float = 0.2
-    ridge: float = 1e-6
-    min_rate: float = 1.5
+    eps: float = bounded(0.05, gt=0, unit="1/s")
+    pqlf_weight: float = bounded(1e-4, ge=0)
+    p_min_eig: float = bounded(0.2, gt=0, le=1)
+    ridge: float = bounded(1e-6, ge=0)
+    min_rate: float = bounded(1.5, ge=0)
 
     def __post_init__(self) -> None:
-        require(self.eps > 0, "dynamics.eps must be > 0 [1/s]")
-        require(self.min_rate >= 0, "dynamics.min_rate must be >= 0")
-        require(self.pqlf_weight >= 0, "dynamics.pqlf_weight must be >= 0")
-        require(0 < self.p_min_eig <= 1, "dynamics.p_min_eig must be in (0, 1]")
-        require(self.ridge >= 0, "dynamics.ridge must be >= 0")
+        check_bounds(self, "dynamics")
 
 
 @dataclass(frozen=True)
@@ -88,15 +79,13 @@ class RefineConfig:
     ``refine_P``: also refine the Lyapunov matrix.
     """
 
-    max_iter: int = 75
-    cosine_weight: float = 0.0
-    prior_weight: float = 0.1
+    max_iter: int = bounded(75, ge=0)
+    cosine_weight: float = bounded(0.0, ge=0)
+    prior_weight: float = bounded(0.1, ge=0)
     refine_P: bool = True
 
     def __post_init__(self) -> None:
-        require(self.max_iter >= 0, "refine.max_iter must be >= 0")
-        require(self.cosine_weight >= 0, "refine.cosine_weight must be >= 0")
-        require(self.prior_weight >= 0, "refine.prior_weight must be >= 0")
+        check_bounds(self, "refine")
 
 
 @dataclass(frozen=True)
@@ -120,25 +109,21 @@ class OffDemoConfig:
     ``hinge_weight mean (|f| / bound - 1)_+^2`` in the refinement. ``seed``: of the points.
     """
 
-    weight: float = 0.05
-    band: tuple[float, float] = (0.05, 0.4)
-    n_points: int = 1000
-    decay: float = 0.2
+    weight: float = bounded(0.05, ge=0)
+    band: tuple[float, float] = bounded((0.05, 0.4), ge=0)
+    n_points: int = bounded(1000, ge=1)
+    decay: float = bounded(0.2, gt=0)
     seed: int = 1
-    background: float = 2.0
-    background_reach: float = 0.2
-    speed_bound: float = 1.0
-    hinge_weight: float = 30.0
+    background: float = bounded(2.0, ge=0, note="(0: no background component)")
+    background_reach: float = bounded(0.2, gt=0)
+    speed_bound: float = bounded(1.0, ge=0, note="(0: no hard bound)")
+    hinge_weight: float = bounded(30.0, ge=0)
 
     def __post_init__(self) -> None:
-        require(self.weight >= 0, "offdemo.weight must be >= 0")
-        require(0 <= self.band[0] < self.band[1], "offdemo.band must satisfy 0 <= lo < hi")
-        require(self.n_points >= 1, "offdemo.n_points must be >= 1")
-        require(self.decay > 0, "offdemo.decay must be > 0")
-        require(self.background >= 0, "offdemo.background must be >= 0 (0: no background component)")
-        require(self.background_reach > 0, "offdemo.background_reach must be > 0")
-        require(self.speed_bound >= 0, "offdemo.speed_bound must be >= 0 (0: no hard bound)")
-        require(self.hinge_weight >= 0, "offdemo.hinge_weight must be >= 0")
+        check_bounds(self, "offdemo")
+        require(
+            self.band[0] < self.band[1], f"offdemo.band must be [lo, hi] with lo < hi, got {list(self.band)}"
+        )
 
 
 @dataclass(frozen=True)
@@ -150,14 +135,12 @@ class CheckConfig:
     the extent of the attractor. ``horizon``: rollout time as a multiple of the longest demo.
     """
 
-    attractor_tol: float = 0.05
-    converge_tol: float = 0.01
-    horizon: float = 10.0
+    attractor_tol: float = bounded(0.05, gt=0, le=1)
+    converge_tol: float = bounded(0.01, gt=0, le=1)
+    horizon: float = bounded(10.0, ge=1)
 
     def __post_init__(self) -> None:
-        require(0 < self.attractor_tol <= 1, "check.attractor_tol must be in (0, 1]")
-        require(0 < self.converge_tol <= 1, "check.converge_tol must be in (0, 1]")
-        require(self.horizon >= 1, "check.horizon must be >= 1")
+        check_bounds(self, "check")
 
 
 @dataclass(frozen=True)
@@ -166,7 +149,7 @@ class SedsConfig:
     integer stride so that at most this many samples enter the fit (LASA, 4 x 1000 samples:
     stride 2, the ds-opt protocol)."""
 
-    max_points: int = 2000
+    max_points: int = bounded(2000, ge=10)
     gating: GatingConfig = GatingConfig()
     dynamics: DynamicsConfig = DynamicsConfig()
     refine: RefineConfig = RefineConfig()
@@ -174,4 +157,4 @@ class SedsConfig:
     check: CheckConfig = CheckConfig()
 
     def __post_init__(self) -> None:
-        require(self.max_points >= 10, "max_points must be >= 10")
+        check_bounds(self)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from pipeline.config import require
+from pipeline.config import bounded, check_bounds, require
 
 __all__ = [
     "AvoidanceConfig",
@@ -28,10 +28,12 @@ __all__ = [
 ]
 
 
-def _range(name: str, r: tuple[float, float], lo: float = 0.0) -> None:
+def _range(name: str, r: tuple[float, float], lo: float = 0.0, hi: float = math.inf) -> None:
+    """``r`` is a finite range [low, high] within [lo, hi]."""
     require(all(math.isfinite(v) for v in r), f"{name} must be finite, got {list(r)}")
     require(r[0] >= lo, f"{name} must be >= {lo:g}, got {list(r)}")
     require(r[0] <= r[1], f"{name} must be [low, high] with low <= high, got {list(r)}")
+    require(r[1] <= hi, f"{name} must be within [{lo:g}, {hi:g}], got {list(r)}")
 
 
 @dataclass(frozen=True)
@@ -51,8 +53,8 @@ class Scenario:
     speed: tuple[float, float] = (0.6, 1.5)
     spin_deg: tuple[float, float] = (40.0, 120.0)
     distance: tuple[float, float] = (0.45, 0.55)
-    aim_offset: tuple[float, float] = (0.04, 0.04)
-    heading_spread_deg: float = 35.0
+    aim_offset: tuple[float, float] = bounded((0.04, 0.04), ge=0, unit="m")
+    heading_spread_deg: float = bounded(35.0, ge=0, le=60, unit="deg")
     duration: tuple[float, float] = (0.8, 1.3)
     max_duration: float = 2.5
     side: str = "both"
@@ -60,29 +62,22 @@ class Scenario:
     box_delay: tuple[float, float] = (0.0, 0.3)
 
     def __post_init__(self) -> None:
-        require(self.boxes in (1, 2), f"scenario boxes must be 1 or 2, got {self.boxes}")
-        _range("scenario box_delay", self.box_delay)
-        _range("scenario speed", self.speed)
-        _range("scenario spin_deg", self.spin_deg)
-        _range("scenario distance", self.distance)
-        require(self.distance[0] > 0.2, f"scenario distance must be > 0.2 m, got {list(self.distance)}")
-        require(
-            all(v >= 0 for v in self.aim_offset),
-            f"scenario aim_offset must be >= 0, got {list(self.aim_offset)}",
-        )
-        require(
-            0 <= self.heading_spread_deg <= 60,
-            f"scenario heading_spread_deg must be in [0, 60], got {self.heading_spread_deg}",
-        )
-        _range("scenario duration", self.duration)
-        require(self.duration[0] > 0, "scenario duration must be > 0")
+        check_bounds(self, "scenario")
+        require(self.boxes in (1, 2), f"scenario.boxes must be 1 or 2, got {self.boxes}")
+        _range("scenario.box_delay", self.box_delay)
+        _range("scenario.speed", self.speed)
+        _range("scenario.spin_deg", self.spin_deg)
+        _range("scenario.distance", self.distance)
+        require(self.distance[0] > 0.2, f"scenario.distance must be > 0.2 m, got {list(self.distance)}")
+        _range("scenario.duration", self.duration)
+        require(self.duration[0] > 0, "scenario.duration must be > 0")
         require(
             self.max_duration >= self.duration[1],
-            f"scenario max_duration ({self.max_duration}) must be >= the longest duration ({self.duration[1]})",
+            f"scenario.max_duration ({self.max_duration}) must be >= the longest duration ({self.duration[1]})",
         )
         require(
             self.side in ("both", "left", "right"),
-            f"scenario side must be both, left or right, got {self.side!r}",
+            f"scenario.side must be both, left or right, got {self.side!r}",
         )
 
 
@@ -112,52 +107,30 @@ class ReachConfig:
     target through the filtered spin estimate's noise).
     """
 
-    start_offset: float = 0.03
+    start_offset: float = bounded(0.03, ge=0, le=0.2, unit="m")
     meet_fraction: tuple[float, float] = (1.0 / 3.0, 1.0)
-    meet_height: float = 0.02
-    tolerance: float = 0.02
-    dodge_time: float = 6.0
-    rest_clearance: float = 0.4
-    base_clearance: float = 0.35
+    meet_height: float = bounded(0.02, finite=True, unit="m")
+    tolerance: float = bounded(0.02, gt=0, le=0.2, unit="m")
+    dodge_time: float = bounded(6.0, gt=0, le=30, unit="s")
+    rest_clearance: float = bounded(0.4, ge=0, unit="m")
+    base_clearance: float = bounded(0.35, ge=0, unit="m")
     leave_table: bool = True
 
     def __post_init__(self) -> None:
-        require(
-            math.isfinite(self.start_offset) and 0 <= self.start_offset <= 0.2,
-            f"reach start_offset must be in [0, 0.2] m, got {self.start_offset}",
-        )
-        _range("reach meet_fraction", self.meet_fraction)
-        require(
-            self.meet_fraction[1] <= 1.0,
-            f"reach meet_fraction must be within [0, 1], got {list(self.meet_fraction)}",
-        )
-        require(math.isfinite(self.meet_height), f"reach meet_height must be finite, got {self.meet_height}")
-        require(
-            math.isfinite(self.tolerance) and 0 < self.tolerance <= 0.2,
-            f"reach tolerance must be in (0, 0.2] m, got {self.tolerance}",
-        )
-        require(
-            math.isfinite(self.dodge_time) and 0 < self.dodge_time <= 30,
-            f"reach dodge_time must be in (0, 30] s, got {self.dodge_time}",
-        )
-        require(self.rest_clearance >= 0, f"reach rest_clearance must be >= 0, got {self.rest_clearance}")
-        require(self.base_clearance >= 0, f"reach base_clearance must be >= 0, got {self.base_clearance}")
+        check_bounds(self, "reach")
+        _range("reach.meet_fraction", self.meet_fraction, hi=1.0)
 
 
 @dataclass(frozen=True)
 class BoxConfig:
     """The box: full dimensions (x, y, z) [m], mass [kg], sliding friction (box and table)."""
 
-    size: tuple[float, float, float] = (0.11, 0.33, 0.23)
-    mass: float = 0.5
-    friction: float = 0.03
+    size: tuple[float, float, float] = bounded((0.11, 0.33, 0.23), gt=0, finite=True, unit="m")
+    mass: float = bounded(0.5, gt=0, finite=True, unit="kg")
+    friction: float = bounded(0.03, ge=0, le=2)
 
     def __post_init__(self) -> None:
-        require(
-            all(math.isfinite(v) and v > 0 for v in self.size), f"box size must be > 0, got {list(self.size)}"
-        )
-        require(math.isfinite(self.mass) and self.mass > 0, f"box mass must be > 0, got {self.mass}")
-        require(0 <= self.friction <= 2, f"box friction must be in [0, 2], got {self.friction}")
+        check_bounds(self, "box")
 
 
 @dataclass(frozen=True)
@@ -171,37 +144,19 @@ class SensingConfig:
     the true box state; ``predict``: extrapolate the estimate to the control time (lag compensation).
     """
 
-    rate: float = 240.0
-    latency: float = 0.008
-    latency_jitter: float = 0.001
-    position_noise: float = 0.0005
-    orientation_noise_deg: float = 0.5
-    dropout: float = 0.0
-    accel_psd: float = 10.0
-    angular_accel_psd: float = 1000.0
+    rate: float = bounded(240.0, ge=1, le=10000, unit="Hz")
+    latency: float = bounded(0.008, ge=0, le=0.5, unit="s")
+    latency_jitter: float = bounded(0.001, ge=0, le=0.5, unit="s")
+    position_noise: float = bounded(0.0005, ge=0, unit="m")
+    orientation_noise_deg: float = bounded(0.5, ge=0, unit="deg")
+    dropout: float = bounded(0.0, ge=0, lt=1)
+    accel_psd: float = bounded(10.0, gt=0, unit="m²/s³")
+    angular_accel_psd: float = bounded(1000.0, gt=0, unit="rad²/s³")
     oracle: bool = False
     predict: bool = True
 
     def __post_init__(self) -> None:
-        require(
-            math.isfinite(self.rate) and 1 <= self.rate <= 10000,
-            f"sensing rate must be in [1, 10000] Hz, got {self.rate}",
-        )
-        require(0 <= self.latency <= 0.5, f"sensing latency must be in [0, 0.5] s, got {self.latency}")
-        require(
-            0 <= self.latency_jitter <= 0.5,
-            f"sensing latency_jitter must be in [0, 0.5] s, got {self.latency_jitter}",
-        )
-        require(self.position_noise >= 0, f"sensing position_noise must be >= 0, got {self.position_noise}")
-        require(
-            self.orientation_noise_deg >= 0,
-            f"sensing orientation_noise_deg must be >= 0, got {self.orientation_noise_deg}",
-        )
-        require(0 <= self.dropout < 1, f"sensing dropout must be in [0, 1), got {self.dropout}")
-        require(
-            self.accel_psd > 0 and self.angular_accel_psd > 0,
-            "sensing accel_psd and angular_accel_psd must be > 0",
-        )
+        check_bounds(self, "sensing")
 
 
 @dataclass(frozen=True)
@@ -220,64 +175,34 @@ class AvoidanceConfig:
     (reference point on the table, z half axis = its top above the table), ``"as-fitted"`` keeps it.
     """
 
-    eta: tuple[float, float, float] = (3.5, 2.0, 1.5)
-    rho: float = 2.0
-    sigma: float = 30.0
+    eta: tuple[float, float, float] = bounded((3.5, 2.0, 1.5), ge=1, finite=True)
+    rho: float = bounded(2.0, gt=0, finite=True)
+    sigma: float = bounded(30.0, gt=0, finite=True)
     tail_effect: bool = False
     max_power: int = 2
-    table_half_axes: tuple[float, float, float] = (3.0, 3.0, 0.01)
+    table_half_axes: tuple[float, float, float] = bounded((3.0, 3.0, 0.01), gt=0, unit="m")
     table_powers: tuple[int, int, int] = (6, 6, 4)
-    table_eta: float = 1.3
-    table_clearance: float = 0.05
+    table_eta: float = bounded(1.3, ge=1, finite=True)
+    table_clearance: float = bounded(0.05, ge=0, le=0.5, unit="m")
     table: bool = True
-    cbf_alpha: float = 10.0
-    slide: float = 0.1
-    speed_gain: float = 0.0
+    cbf_alpha: float = bounded(10.0, gt=0, finite=True, unit="1/s")
+    slide: float = bounded(0.1, ge=0, finite=True)
+    speed_gain: float = bounded(0.0, ge=0, finite=True, unit="s/m")
     anchor: str = "base"
 
     def __post_init__(self) -> None:
-        require(
-            all(math.isfinite(v) and v >= 1 for v in self.eta),
-            f"avoidance eta must be >= 1, got {list(self.eta)}",
-        )
-        require(
-            math.isfinite(self.table_eta) and self.table_eta >= 1,
-            f"avoidance table_eta must be >= 1, got {self.table_eta}",
-        )
-        require(math.isfinite(self.rho) and self.rho > 0, f"avoidance rho must be > 0, got {self.rho}")
-        require(
-            math.isfinite(self.sigma) and self.sigma > 0, f"avoidance sigma must be > 0, got {self.sigma}"
-        )
+        check_bounds(self, "avoidance")
         require(
             self.max_power == 0 or (self.max_power >= 2 and self.max_power % 2 == 0),
-            f"avoidance max_power must be 0 or an even integer >= 2, got {self.max_power}",
+            f"avoidance.max_power must be 0 or an even integer >= 2, got {self.max_power}",
         )
-        require(all(v > 0 for v in self.table_half_axes), "avoidance table_half_axes must be > 0")
         require(
             all(p >= 2 and p % 2 == 0 for p in self.table_powers),
-            "avoidance table_powers must be even integers >= 2",
+            f"avoidance.table_powers must be even integers >= 2, got {list(self.table_powers)}",
         )
-        require(
-            math.isfinite(self.cbf_alpha) and self.cbf_alpha > 0,
-            f"avoidance cbf_alpha must be > 0, got {self.cbf_alpha}",
-        )
-
-        require(
-            math.isfinite(self.slide) and self.slide >= 0, f"avoidance slide must be >= 0, got {self.slide}"
-        )
-        require(
-            math.isfinite(self.speed_gain) and self.speed_gain >= 0,
-            f"avoidance speed_gain must be >= 0 [s/m], got {self.speed_gain}",
-        )
-
         require(
             self.anchor in ("base", "as-fitted"),
-            f"avoidance anchor must be 'base' or 'as-fitted', got {self.anchor!r}",
-        )
-
-        require(
-            math.isfinite(self.table_clearance) and 0 <= self.table_clearance <= 0.5,
-            f"avoidance table_clearance must be in [0, 0.5] m, got {self.table_clearance}",
+            f"avoidance.anchor must be 'base' or 'as-fitted', got {self.anchor!r}",
         )
 
 
@@ -300,56 +225,35 @@ class ControlConfig:
     :func:`pipeline.sim.posture.choose_posture` from ``posture_seeds`` IK seeds (``[robot] q_seed``
     a hint), ``seed`` the IK solution nearest ``q_seed`` (the ablation)."""
 
-    rate: float = 1000.0
-    ik_damping: float = 0.05
-    null_gain: float = 2.0
-    speed_margin: float = 1.0
-    max_ds_speed: float = 0.3
+    rate: float = bounded(1000.0, ge=50, le=10000, unit="Hz")
+    ik_damping: float = bounded(0.05, gt=0, unit="m")
+    null_gain: float = bounded(2.0, ge=0, unit="1/s")
+    speed_margin: float = bounded(1.0, gt=0, le=1.5)
+    max_ds_speed: float = bounded(0.3, ge=0, finite=True, unit="m/s")
     points: tuple[str, ...] = ()
-    points_gamma: float = 3.0
+    points_gamma: float = bounded(3.0, gt=1)
     whole_arm: bool = True
-    barrier_alpha: float = 10.0
-    barrier_gamma: float = 1.01
+    barrier_alpha: float = bounded(10.0, gt=0, unit="1/s")
+    barrier_gamma: float = bounded(1.01, ge=1)
     gamma_on: float = 25.0
-    limit_tau: float = 0.1
-    limit_margin: float = 0.02
-    sphere_spacing: float = 0.5
+    limit_tau: float = bounded(0.1, gt=0, unit="s")
+    limit_margin: float = bounded(0.02, ge=0, unit="rad")
+    sphere_spacing: float = bounded(0.5, gt=0)
     minkowski: bool = True
     qp_limits: bool = True
     posture: str = "auto"
-    posture_seeds: int = 32
+    posture_seeds: int = bounded(32, ge=1)
 
     def __post_init__(self) -> None:
+        check_bounds(self, "control")
         require(
-            math.isfinite(self.rate) and 50 <= self.rate <= 10000,
-            f"control rate must be in [50, 10000] Hz, got {self.rate}",
+            len(self.points) <= 2, f"control.points: at most 2 extra control points, got {len(self.points)}"
         )
-        require(self.ik_damping > 0, f"control ik_damping must be > 0, got {self.ik_damping}")
-        require(self.null_gain >= 0, f"control null_gain must be >= 0, got {self.null_gain}")
-        require(
-            0 < self.speed_margin <= 1.5, f"control speed_margin must be in (0, 1.5], got {self.speed_margin}"
-        )
-
-        require(
-            math.isfinite(self.max_ds_speed) and self.max_ds_speed >= 0,
-            f"control max_ds_speed must be >= 0 [m/s], got {self.max_ds_speed}",
-        )
-
-        require(
-            len(self.points) <= 2, f"control points: at most 2 extra control points, got {len(self.points)}"
-        )
-        require(self.points_gamma > 1, f"control points_gamma must be > 1, got {self.points_gamma}")
-        require(self.barrier_alpha > 0, f"control barrier_alpha must be > 0 [1/s], got {self.barrier_alpha}")
-        require(self.barrier_gamma >= 1, f"control barrier_gamma must be >= 1, got {self.barrier_gamma}")
-        require(self.gamma_on > self.barrier_gamma, "control gamma_on must be > barrier_gamma")
-        require(self.limit_tau > 0, f"control limit_tau must be > 0 [s], got {self.limit_tau}")
-        require(self.limit_margin >= 0, f"control limit_margin must be >= 0 [rad], got {self.limit_margin}")
-        require(self.sphere_spacing > 0, f"control sphere_spacing must be > 0, got {self.sphere_spacing}")
+        require(self.gamma_on > self.barrier_gamma, "control.gamma_on must be > control.barrier_gamma")
         require(
             self.posture in ("auto", "seed"),
-            f"control posture must be 'auto' or 'seed', got {self.posture!r}",
+            f"control.posture must be 'auto' or 'seed', got {self.posture!r}",
         )
-        require(self.posture_seeds >= 1, f"control posture_seeds must be >= 1, got {self.posture_seeds}")
 
 
 @dataclass(frozen=True)
@@ -364,9 +268,11 @@ class RobotConfig:
 
     joints: tuple[str, ...] | None = None
     site: str | None = None
-    speed_limits_deg: tuple[float, ...] | None = None
-    kp: tuple[float, ...] = (3000.0, 3000.0, 2000.0, 2000.0, 800.0, 800.0, 300.0)
-    kv: tuple[float, ...] = (120.0, 120.0, 80.0, 80.0, 30.0, 30.0, 10.0)
+    speed_limits_deg: tuple[float, ...] | None = bounded(None, gt=0, unit="deg/s")
+    kp: tuple[float, ...] = bounded(
+        (3000.0, 3000.0, 2000.0, 2000.0, 800.0, 800.0, 300.0), gt=0, unit="N m/rad"
+    )
+    kv: tuple[float, ...] = bounded((120.0, 120.0, 80.0, 80.0, 30.0, 30.0, 10.0), ge=0, unit="N m s/rad")
     q_seed: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
@@ -379,25 +285,18 @@ class RobotConfig:
             require(
                 v is None or len(v) == n, f"robot {name} needs {n} values (one per joint), got {len(v or ())}"
             )
-        require(
-            self.speed_limits_deg is None or all(v > 0 for v in self.speed_limits_deg),
-            "robot speed_limits_deg must be > 0",
-        )
-        require(
-            all(v > 0 for v in self.kp) and all(v >= 0 for v in self.kv), "robot kp must be > 0 and kv >= 0"
-        )
+        check_bounds(self, "robot")
 
 
 @dataclass(frozen=True)
 class PhysicsConfig:
     """``timestep`` [s] (<= 1 ms), ``record_every``: store one sample per this many steps."""
 
-    timestep: float = 0.001
-    record_every: int = 4
+    timestep: float = bounded(0.001, gt=0, le=0.001, unit="s")
+    record_every: int = bounded(4, ge=1)
 
     def __post_init__(self) -> None:
-        require(0 < self.timestep <= 0.001, f"physics timestep must be in (0, 0.001] s, got {self.timestep}")
-        require(self.record_every >= 1, "physics record_every must be >= 1")
+        check_bounds(self, "physics")
 
 
 @dataclass(frozen=True)

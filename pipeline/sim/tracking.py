@@ -42,7 +42,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pipeline import so3
-from pipeline.config import require
+from pipeline.config import bounded, check_bounds
 from pipeline.errors import DataError
 
 __all__ = ["BoxEstimate", "BoxTracker", "TrackerConfig", "predict_state"]
@@ -77,39 +77,20 @@ class TrackerConfig:
         False: it returns the estimate at the last capture time (the uncompensated ablation).
     """
 
-    rate_hz: float = 240.0
-    latency_s: float = 0.008
-    latency_jitter_s: float = 0.001
-    position_noise_std: float = 0.0005
-    orientation_noise_std: float = 0.01
-    dropout_probability: float = 0.0
-    accel_psd: float = 0.5
-    angular_accel_psd: float = 5.0
-    initial_velocity_std: float = 3.0
-    initial_angular_velocity_std: float = 6.0
+    rate_hz: float = bounded(240.0, gt=0, finite=True, unit="Hz")
+    latency_s: float = bounded(0.008, ge=0.0, le=1.0, unit="s")
+    latency_jitter_s: float = bounded(0.001, ge=0.0, le=1.0, unit="s")
+    position_noise_std: float = bounded(0.0005, gt=0, finite=True, unit="m")
+    orientation_noise_std: float = bounded(0.01, gt=0, finite=True, unit="rad")
+    dropout_probability: float = bounded(0.0, ge=0.0, lt=1.0)
+    accel_psd: float = bounded(0.5, gt=0, finite=True, unit="m²/s³")
+    angular_accel_psd: float = bounded(5.0, gt=0, finite=True, unit="rad²/s³")
+    initial_velocity_std: float = bounded(3.0, gt=0, finite=True, unit="m/s")
+    initial_angular_velocity_std: float = bounded(6.0, gt=0, finite=True, unit="rad/s")
     compensate_latency: bool = True
 
     def __post_init__(self) -> None:
-        require(
-            math.isfinite(self.rate_hz) and self.rate_hz > 0, f"rate_hz must be > 0 [Hz], got {self.rate_hz}"
-        )
-        for name in ("latency_s", "latency_jitter_s"):
-            v = getattr(self, name)
-            require(math.isfinite(v) and 0.0 <= v <= 1.0, f"{name} must be in [0, 1] s, got {v}")
-        for name in (
-            "position_noise_std",
-            "orientation_noise_std",
-            "accel_psd",
-            "angular_accel_psd",
-            "initial_velocity_std",
-            "initial_angular_velocity_std",
-        ):
-            v = getattr(self, name)
-            require(math.isfinite(v) and v > 0, f"{name} must be a finite number > 0, got {v}")
-        require(
-            math.isfinite(self.dropout_probability) and 0.0 <= self.dropout_probability < 1.0,
-            f"dropout_probability must be in [0, 1), got {self.dropout_probability}",
-        )
+        check_bounds(self)
 
     @property
     def period_s(self) -> float:
