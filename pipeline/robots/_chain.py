@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["ChainArm", "ChainLink", "Shape", "Vec3", "chain_links", "chain_mjcf"]
+__all__ = ["ChainArm", "ChainLink", "Shape", "Vec3", "chain_links", "chain_mjcf", "round_base"]
 
 Vec3 = tuple[float, float, float]
 
@@ -56,6 +56,16 @@ class Shape:
         length = float(np.linalg.norm(np.subtract(self.b, self.a)))
         cyl = math.pi * r * r * length
         return cyl + (4.0 / 3.0 * math.pi * r**3 if self.kind == "capsule" else 0.0)
+
+
+def round_base(height: float, radius: float, connector: Vec3, connector_half: Vec3) -> tuple[Shape, ...]:
+    """The fixed base of an arm as the data sheets draw it: a cylinder of ``radius`` from 2 mm
+    above the mounting plane up to ``height``, and the connector housing on its side, a box
+    centred at ``connector`` with half sizes ``connector_half`` [m]."""
+    return (
+        Shape("cylinder", (0.0, 0.0, 0.002), (0.0, 0.0, height), radius),
+        Shape("box", connector, half=connector_half),
+    )
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from pipeline.robots._chain import ChainArm, Shape, Vec3, chain_links, chain_mjcf
+from pipeline.robots._chain import ChainArm, Shape, Vec3, chain_links, chain_mjcf, round_base
 
 __all__ = ["IIWA14", "IIWA14_Q_SEED", "iiwa14_mjcf"]
 
@@ -49,10 +49,7 @@ _SHAPES: tuple[tuple[Shape, ...], ...] = (
 
 IIWA14 = ChainArm(
     name="kuka_iiwa14",
-    base_shapes=(
-        Shape("cylinder", (0.0, 0.0, 0.002), (0.0, 0.0, 0.15), 0.11),
-        Shape("box", (-0.13, 0.0, 0.055), half=(0.05, 0.07, 0.05)),  # connector housing at the back
-    ),
+    base_shapes=round_base(0.15, 0.11, connector=(-0.13, 0.0, 0.055), connector_half=(0.05, 0.07, 0.05)),
     base_mass=4.0,
     links=chain_links(
         origins=[(0.0, 0.0, z) for z in _Z],

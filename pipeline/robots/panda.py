@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-from pipeline.robots._chain import ChainArm, Shape, Vec3, chain_links, chain_mjcf
+from pipeline.robots._chain import ChainArm, Shape, Vec3, chain_links, chain_mjcf, round_base
 
 __all__ = ["PANDA", "PANDA_Q_SEED", "panda_mjcf"]
 
@@ -61,10 +61,7 @@ _SHAPES: tuple[tuple[Shape, ...], ...] = (
 
 PANDA = ChainArm(
     name="franka_panda",
-    base_shapes=(
-        Shape("cylinder", (0.0, 0.0, 0.002), (0.0, 0.0, 0.14), 0.08),
-        Shape("box", (-0.1, 0.0, 0.06), half=(0.05, 0.07, 0.058)),  # connector housing at the back
-    ),
+    base_shapes=round_base(0.14, 0.08, connector=(-0.1, 0.0, 0.06), connector_half=(0.05, 0.07, 0.058)),
     base_mass=3.0,
     links=chain_links(
         origins=_ORIGIN,
