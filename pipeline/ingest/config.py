@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from pipeline.config import require
+from pipeline.config import bounded, check_bounds, require
 
 
 @dataclass(frozen=True)
@@ -27,26 +27,21 @@ class IngestConfig:
       ``"savgol"`` processes them like any recording.
     """
 
-    gap: float = 0.5
-    dt: float = 0.01
+    gap: float = bounded(0.5, ge=0.0, unit="s")
+    dt: float = bounded(0.01, gt=0.0, le=1.0, unit="s")
     savgol_window: int = 15
-    savgol_order: int = 3
-    still_fraction: float = 0.05
-    end_tolerance: float = 0.02
+    savgol_order: int = bounded(3, ge=1)
+    still_fraction: float = bounded(0.05, ge=0.0, lt=1.0)
+    end_tolerance: float = bounded(0.02, gt=0.0, unit="m")
     lasa_velocity: Literal["dataset", "savgol"] = "dataset"
 
     def __post_init__(self) -> None:
-        require(self.gap >= 0.0, f"gap must be >= 0 s, got {self.gap}")
-        require(0.0 < self.dt <= 1.0, f"dt must be in (0, 1] s, got {self.dt}")
+        check_bounds(self)
         require(
             self.savgol_window >= 3 and self.savgol_window % 2 == 1,
             f"savgol_window must be an odd number >= 3, got {self.savgol_window}",
         )
         require(
-            1 <= self.savgol_order < self.savgol_window,
-            f"savgol_order must be in [1, savgol_window), got {self.savgol_order}",
+            self.savgol_order < self.savgol_window,
+            f"savgol_order must be < savgol_window ({self.savgol_window}), got {self.savgol_order}",
         )
-        require(
-            0.0 <= self.still_fraction < 1.0, f"still_fraction must be in [0, 1), got {self.still_fraction}"
-        )
-        require(self.end_tolerance > 0.0, f"end_tolerance must be > 0 m, got {self.end_tolerance}")
