@@ -123,17 +123,12 @@ def run(
         "ratio_to_bare_mj_step": wall / bare,
         "successes": successes,
         "goal_s": GOAL_S,
-        "loadavg_1min": os.getloadavg()[0],
     }
     lines = [
-        f"{n}-trial campaign (dynamic, {workers} workers), wall time incl. start-up: {wall:.2f} s; goal <= {GOAL_S:.0f} s ({load})",
+        f"{_heading(n, workers)} {wall:.2f} s; goal <= {GOAL_S:.0f} s ({load})",
         f"  the same {steps} physics steps as bare mj_step calls (one core): {bare:.2f} s -> campaign = {wall / bare:.1f} x bare physics",
-        f"  successes {successes}/{n}",
     ]
-    if out is not None:
-        save_json(out, make_header("bench", params={"bench": "campaign", "quick": quick}, **figs))
-        lines.append(f"wrote {out}")
-    return lines
+    return _finish(out, {"quick": quick}, figs, lines)
 
 
 def _throughput(out: Path | None, n: int, progress: Callable[[int, int, str], None] | None) -> list[str]:
@@ -171,10 +166,9 @@ def _throughput(out: Path | None, n: int, progress: Callable[[int, int, str], No
         "successes": successes,
         "goal_ratio_record": GOAL_RECORD_RATIO,
         "goal_ratio_bare": GOAL_BARE_RATIO,
-        "loadavg_1min": os.getloadavg()[0],
     }
     lines = [
-        f"{n}-trial campaign (dynamic, {workers} workers), wall time incl. start-up:",
+        _heading(n, workers),
         f"  default settings (recordings of the notable trials): {walls['default']:.2f} s ({loads['default']})",
         f"  --no-record:                                         {walls['no_record']:.2f} s ({loads['no_record']})",
         f"  -> default / --no-record = {ratio_record:.2f}; goal <= {GOAL_RECORD_RATIO}",
@@ -182,9 +176,20 @@ def _throughput(out: Path | None, n: int, progress: Callable[[int, int, str], No
         f"/ {n - SHORT} trials = {1000 * per_trial:.1f} ms per trial and worker",
         f"  bare mj_step physics of one trial (one core): {1000 * bare_trial:.1f} ms "
         f"-> {per_trial / bare_trial:.1f} x bare physics; goal <= {GOAL_BARE_RATIO:.0f}",
-        f"  successes {successes}/{n}",
     ]
+    return _finish(out, {"trials": n}, figs, lines)
+
+
+def _heading(n: int, workers: int) -> str:
+    return f"{n}-trial campaign (dynamic, {workers} workers), wall time incl. start-up:"
+
+
+def _finish(out: Path | None, params: dict[str, Any], figs: dict[str, Any], lines: list[str]) -> list[str]:
+    """Both variants' ending: the successes line and the load average added, the figures written
+    as JSON to ``out`` (when given, with ``params``); returns the lines to print."""
+    lines.append(f"  successes {figs['successes']}/{figs['trials']}")
+    figs["loadavg_1min"] = os.getloadavg()[0]
     if out is not None:
-        save_json(out, make_header("bench", params={"bench": "campaign", "trials": n}, **figs))
+        save_json(out, make_header("bench", params={"bench": "campaign", **params}, **figs))
         lines.append(f"wrote {out}")
     return lines

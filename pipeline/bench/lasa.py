@@ -247,20 +247,34 @@ def _fmt(r: dict[str, Any], split: str) -> str:
     return f"{s['rmse']:6.2f} {s['edot']:6.3f} {s['dtwd']:7.0f}"
 
 
+#: The head of a shape table's columns: ours, then the baseline (its K and test figures).
+_TABLE_HEAD = (
+    f"{'shape':<17}{'K':>3} {'ours test':>22} {'t_fit':>6} {'cert':>5} {'end':>6} {'p99':>5} {'conv':>6} |"
+    f"{'K':>3} {'baseline test':>22}"
+)
+
+
+def _table_row(r: dict[str, Any]) -> str:
+    """One shape's row under :data:`_TABLE_HEAD`."""
+    o, b = r["ours"], r["baseline"]
+    return (
+        f"{r['shape']:<17}{o.get('K', 0):>3} {_fmt(o, 'test')} {o.get('fit_time', float('nan')):6.2f} "
+        f"{'yes' if o.get('certified') else 'NO':>5} {_end(o)} {_off(o)} |{b.get('K', 0):>3} {_fmt(b, 'test')}"
+    )
+
+
 def format_lines(results: list[dict[str, Any]], summary: dict[str, Any]) -> list[str]:
     lines = [
         "LASA (ds-opt protocol, mm): test RMSE [mm/s] / e_dot / DTWD [mm]; fit time [s]; off the demos:",
         "p99 = p99 of |f| at 10-30 % of the extent from the training demos / fastest demo speed,",
         "conv = perturbed starts (each train start moved <= 20 % of the extent) that converge",
-        f"{'shape':<17}{'K':>3} {'ours test':>22} {'t_fit':>6} {'cert':>5} {'end':>6} {'p99':>5} {'conv':>6} |"
-        f"{'K':>3} {'baseline test':>22} {'t_fit':>6} {'p99':>5}",
+        f"{_TABLE_HEAD} {'t_fit':>6} {'p99':>5}",
     ]
     for r in results:
-        o, b = r["ours"], r["baseline"]
+        b = r["baseline"]
         lines.append(
-            f"{r['shape']:<17}{o.get('K', 0):>3} {_fmt(o, 'test')} {o.get('fit_time', float('nan')):6.2f} "
-            f"{'yes' if o.get('certified') else 'NO':>5} {_end(o)} {_off(o)} |{b.get('K', 0):>3} {_fmt(b, 'test')} "
-            f"{b.get('fit_time', float('nan')):6.2f} {_off(b).split()[0] if 'offdemo' in b else '-':>5}"
+            f"{_table_row(r)} {b.get('fit_time', float('nan')):6.2f} "
+            f"{_off(b).split()[0] if 'offdemo' in b else '-':>5}"
         )
     so, sb = summary["ours"], summary["baseline"]
     lines.append("")
@@ -337,15 +351,9 @@ def format_multi(results: list[dict[str, Any]], summary: dict[str, Any]) -> list
     lines = [
         "",
         "Multi-pattern shapes (train demos 1, 3, 5, 7; test 2, 4, 6): test RMSE / e_dot / DTWD",
-        f"{'shape':<17}{'K':>3} {'ours test':>22} {'t_fit':>6} {'cert':>5} {'end':>6} {'p99':>5} {'conv':>6} |"
-        f"{'K':>3} {'baseline test':>22}",
+        _TABLE_HEAD,
     ]
-    for r in results:
-        o, b = r["ours"], r["baseline"]
-        lines.append(
-            f"{r['shape']:<17}{o.get('K', 0):>3} {_fmt(o, 'test')} {o.get('fit_time', float('nan')):6.2f} "
-            f"{'yes' if o.get('certified') else 'NO':>5} {_end(o)} {_off(o)} |{b.get('K', 0):>3} {_fmt(b, 'test')}"
-        )
+    lines += [_table_row(r) for r in results]
     so, sb = summary["ours"], summary["baseline"]
     if "test_rmse" in so:
         lines.append(

@@ -61,18 +61,14 @@ def iarr(a: npt.ArrayLike) -> dict[str, str]:
     return {"dtype": "u2" if small else "u4", "bdata": base64.b64encode(x.tobytes()).decode("ascii")}
 
 
+def _xyz(P: np.ndarray) -> dict[str, dict[str, str]]:
+    """A trace's ``x``, ``y``, ``z``: the last axis of the points ``P`` (..., 3), as typed arrays."""
+    return {"x": arr(P[..., 0]), "y": arr(P[..., 1]), "z": arr(P[..., 2])}
+
+
 def scatter3d(name: str, pts: npt.ArrayLike, mode: str = "lines", **style: Any) -> dict[str, Any]:
     """A plotly ``scatter3d`` trace through the points ``pts`` (N, 3), as typed arrays."""
-    P = np.asarray(pts)
-    return {
-        "type": "scatter3d",
-        "mode": mode,
-        "name": name,
-        "x": arr(P[:, 0]),
-        "y": arr(P[:, 1]),
-        "z": arr(P[:, 2]),
-        **style,
-    }
+    return {"type": "scatter3d", "mode": mode, "name": name, **_xyz(np.asarray(pts)), **style}
 
 
 def scatter2d(
@@ -101,9 +97,7 @@ def surface(name: str, S: np.ndarray, opacity: float) -> dict[str, Any]:
         "type": "surface",
         "name": name,
         "showlegend": True,
-        "x": arr(S[..., 0]),
-        "y": arr(S[..., 1]),
-        "z": arr(S[..., 2]),
+        **_xyz(S),
         "opacity": opacity,
         "showscale": False,
         "colorscale": [[0, "#9ecae1"], [1, "#9ecae1"]],
@@ -119,14 +113,11 @@ def mesh(name: str, S: np.ndarray, opacity: float) -> dict[str, Any]:
     idx = np.arange(n * m).reshape(n, m)
     a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
     tri = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    V = S.reshape(-1, 3)
     return {
         "type": "mesh3d",
         "name": name,
         "showlegend": True,
-        "x": arr(V[:, 0]),
-        "y": arr(V[:, 1]),
-        "z": arr(V[:, 2]),
+        **_xyz(S.reshape(-1, 3)),
         "i": iarr(tri[:, 0]),
         "j": iarr(tri[:, 1]),
         "k": iarr(tri[:, 2]),
@@ -162,6 +153,13 @@ def _scene(**kw: Any) -> dict[str, Any]:
         "camera": {"eye": {"x": 1.4, "y": -1.6, "z": 0.9}},
         **kw,
     }
+
+
+def _figure_3d(data: list[dict[str, Any]], title: str, height: int, **extra: Any) -> Figure:
+    """A figure of the 3D traces ``data`` in the x/y/z [m] scene, no side margins; ``extra``: more
+    of the figure's keys (``lazy=True``: drawn on demand)."""
+    layout = _base_layout(title, scene=_scene(), height=height, margin={"l": 0, "r": 0, "t": 40, "b": 0})
+    return {"data": data, "layout": layout, **extra}
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -482,10 +480,7 @@ def trial_3d_figure(
         data.append(scatter3d("contact", ee[contact], mode="markers", marker=marker))
     if target is not None:
         data.append(marker3d("target x*", target, {"color": "#d62728", "size": 5, "symbol": "diamond"}))
-    return {
-        "data": data,
-        "layout": _base_layout(title, scene=_scene(), height=520, margin={"l": 0, "r": 0, "t": 40, "b": 0}),
-    }
+    return _figure_3d(data, title, 520)
 
 
 def box_frame_traces(origins: np.ndarray, R: np.ndarray, length: float) -> list[dict[str, Any]]:
@@ -749,16 +744,7 @@ def seds_rollout_figure(
         data.append(scatter3d("demonstrations", _thin(x, points), **style))
     data.append(scatter3d("SEDS rollouts", _roll_lines(roll, points), line={"color": "#1f77b4", "width": 4}))
     data.append(marker3d("attractor x*", m.attractor, {"size": 5, "color": "#000000"}))
-    return {
-        "data": data,
-        "layout": _base_layout(
-            "SEDS rollouts from the demonstrations' starts (3D)",
-            scene=_scene(),
-            height=460,
-            margin={"l": 0, "r": 0, "t": 40, "b": 0},
-        ),
-        "lazy": True,
-    }
+    return _figure_3d(data, "SEDS rollouts from the demonstrations' starts (3D)", 460, lazy=True)
 
 
 # --------------------------------------------------------------------------- envelope
@@ -785,16 +771,7 @@ def envelope_figure(
     data: list[dict[str, Any]] = [mesh("Γ = 1", S, 0.35)]
     for name, color, P in _cloud_groups(shape, cloud):
         data.append(scatter3d(name, P, mode="markers", marker={"size": 2, "color": color}))
-    return {
-        "data": data,
-        "layout": _base_layout(
-            title or "Envelope against its point cloud",
-            scene=_scene(),
-            height=460,
-            margin={"l": 0, "r": 0, "t": 40, "b": 0},
-        ),
-        "lazy": True,
-    }
+    return _figure_3d(data, title or "Envelope against its point cloud", 460, lazy=True)
 
 
 #: The planes of :func:`envelope_projection_figure`: (horizontal, vertical) local axes.
@@ -974,12 +951,6 @@ def reach_figure(
             scatter3d("planned meeting points", M, mode="markers", marker={"size": 4, "color": "#9467bd"})
         )
     data.append(marker3d("target x*", np.asarray(target, float), {"size": 6, "color": "#000000"}))
-    return {
-        "data": data,
-        "layout": _base_layout(
-            "Reach task: executed flange paths (failures dotted), nominal paths, demonstrations",
-            scene=_scene(),
-            height=520,
-            margin={"l": 0, "r": 0, "t": 40, "b": 0},
-        ),
-    }
+    return _figure_3d(
+        data, "Reach task: executed flange paths (failures dotted), nominal paths, demonstrations", 520
+    )
