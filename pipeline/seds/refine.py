@@ -117,10 +117,13 @@ class Objective:
         self.n_real = self.n if n_real is None else n_real
         self.vmask[self.n_real :] = False
         self.vhat = np.divide(V, speed[:, None], out=np.zeros_like(V), where=self.vmask[:, None])
-        self.w = np.full(self.n, 1.0 / self.n) if weights is None else np.asarray(weights, float)
-        self.cw = np.where(self.vmask, cosine_weight / self.n_real, 0.0)
-        self.bnd = np.ones(self.n) if bounds is None else np.asarray(bounds, float)
-        self.wh = np.zeros(self.n) if hinge is None else np.asarray(hinge, float)
+        w = np.full(self.n, 1.0 / self.n) if weights is None else np.asarray(weights, float)
+        cw = np.where(self.vmask, cosine_weight / self.n_real, 0.0)
+        bnd = np.ones(self.n) if bounds is None else np.asarray(bounds, float)
+        wh = np.zeros(self.n) if hinge is None else np.asarray(hinge, float)
+        #: (N, 4) per sample, as :func:`_sample_cost` reads them: the weights of the squared
+        #: error and of the cosine term, the speed bound and the weight of its hinge
+        self.terms = np.column_stack([w, cw, bnd, wh])
 
     def unpack(self, th: np.ndarray) -> dict[str, np.ndarray]:
         lay, K, d = self.lay, self.lay.K, self.lay.d
@@ -166,10 +169,7 @@ class Objective:
             X,
             V,
             self.vhat,
-            self.w,
-            self.cw,
-            self.bnd,
-            self.wh,
+            self.terms,
             p["alpha"] + logdiag,
             p["mu"],
             L,
@@ -214,37 +214,36 @@ def _sample_cost(
     fn2: float,
     V: np.ndarray,
     vhat: np.ndarray,
-    w: np.ndarray,
-    cw: np.ndarray,
-    bnd: np.ndarray,
-    wh: np.ndarray,
+    terms: np.ndarray,
     delta: float,
     loss: float,
     g: np.ndarray,
 ) -> float:  # pragma: no cover - compiled
     """Sample ``i``'s cost terms at ``f = f(x_i)`` (``fn2 = |f|^2``) added to ``loss``, their
-    gradient w.r.t. ``f`` written to ``g``: squared error, speed-bound hinge, cosine term."""
+    gradient w.r.t. ``f`` written to ``g``: squared error, speed-bound hinge, cosine term
+    (``terms[i]``: their weights ``w``, ``cw``, the speed bound ``bnd`` and the hinge's ``wh``)."""
+    w, cw, bnd, wh = terms[i, 0], terms[i, 1], terms[i, 2], terms[i, 3]
     d = f.shape[0]
     for a in range(d):
         r = f[a] - V[i, a]
-        loss += w[i] * r * r
-        g[a] = 2.0 * w[i] * r
-    if wh[i] > 0.0:
+        loss += w * r * r
+        g[a] = 2.0 * w * r
+    if wh > 0.0:
         fn = np.sqrt(fn2)
-        ex = fn / bnd[i] - 1.0
+        ex = fn / bnd - 1.0
         if ex > 0.0:
-            loss += wh[i] * ex * ex
+            loss += wh * ex * ex
             for a in range(d):
-                g[a] += 2.0 * wh[i] * ex * f[a] / (fn * bnd[i])
-    if cw[i] > 0.0:
+                g[a] += 2.0 * wh * ex * f[a] / (fn * bnd)
+    if cw > 0.0:
         fn = np.sqrt(fn2 + delta * delta)
         c = 0.0
         for a in range(d):
             c += f[a] * vhat[i, a]
         c /= fn
-        loss += cw[i] * (1.0 - c)
+        loss += cw * (1.0 - c)
         for a in range(d):
-            g[a] -= cw[i] * (vhat[i, a] / fn - c / (fn * fn) * f[a])
+            g[a] -= cw * (vhat[i, a] / fn - c / (fn * fn) * f[a])
     return loss
 
 
@@ -253,10 +252,7 @@ def _kernel(
     X: np.ndarray,
     V: np.ndarray,
     vhat: np.ndarray,
-    w: np.ndarray,
-    cw: np.ndarray,
-    bnd: np.ndarray,
-    wh: np.ndarray,
+    terms: np.ndarray,
     logc: np.ndarray,
     mu: np.ndarray,
     L: np.ndarray,
@@ -266,8 +262,8 @@ def _kernel(
 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
     """Fused forward/backward pass over the samples (one loop, O(N K d^2)).
 
-    ``w`` (N,): weight of each sample's squared error; ``cw`` (N,): weight of its cosine term;
-    ``bnd`` (N,), ``wh`` (N,): speed bound and weight of the hinge ``wh (|f| / bnd - 1)_+^2``
+    ``terms`` (N, 4), per sample: ``w``, the weight of its squared error; ``cw``, the weight of its
+    cosine term; ``bnd``, ``wh``: speed bound and weight of the hinge ``wh (|f| / bnd - 1)_+^2``
     (``wh = 0``: none).
     Returns the data cost and its gradients w.r.t. ``logc_k = alpha_k + log det L_k``, the
     means, the precision factors ``L_k`` (without the ``log det`` term), ``B_k`` and ``P^-1``.
@@ -326,7 +322,7 @@ def _kernel(
                 t += Pinv[a, b] * G[b]
             f[a] = t
             fn2 += t * t
-        loss = _sample_cost(i, f, fn2, V, vhat, w, cw, bnd, wh, delta, loss, g)
+        loss = _sample_cost(i, f, fn2, V, vhat, terms, delta, loss, g)
         for a in range(d):
             t = 0.0
             for b in range(d):
@@ -506,6 +502,6 @@ def warm_up_kernel(d: int) -> None:
     """Call :func:`_kernel` once on one sample (loads numba's compiled code from its cache)."""
     one = np.zeros((1, d))
     _kernel(
-        one + 1.0, one, one, np.ones(1), np.zeros(1), np.ones(1), np.zeros(1),
+        one + 1.0, one, one, np.array([[1.0, 0.0, 1.0, 0.0]]),
         np.zeros(1), one, np.eye(d)[None], -np.eye(d)[None], np.eye(d), _DELTA,
     )  # fmt: skip
