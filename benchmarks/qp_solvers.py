@@ -147,10 +147,7 @@ def bench_ours(probs: list[tuple[np.ndarray, ...]]) -> dict[str, float]:
     N = len(probs)
     n = probs[0][0].shape[0]
     mmax = max(1, max(len(p[5]) for p in probs))
-    Hs = np.array([p[0] for p in probs])
-    gs = np.array([p[1] for p in probs])
-    lbs = np.array([p[2] for p in probs])
-    ubs = np.array([p[3] for p in probs])
+    Hs, gs, lbs, ubs = (np.array([p[i] for p in probs]) for i in range(4))
     Cs = np.zeros((N, mmax, n))
     ds = np.zeros((N, mmax))
     ms = np.array([len(p[5]) for p in probs], dtype=np.int64)
@@ -185,11 +182,21 @@ def bench_ours(probs: list[tuple[np.ndarray, ...]]) -> dict[str, float]:
     }
 
 
+def _timed(probs, solve, unit):  # type: ignore[no-untyped-def]
+    """The figures of a library solver: ``solve(H, g, lb, ub, C, d)`` returns the wall time of its
+    call [ns], the solution and the solver's own time (``unit``: that time's unit in µs)."""
+    ns, X, internal = zip(*(solve(*p) for p in probs), strict=True)
+    return {
+        "python_call_median_us": _median_us(list(ns)),
+        "internal_median_us": float(np.median(internal)) * unit,
+        "X": np.array(X),
+    }
+
+
 def bench_daqp(probs):  # type: ignore[no-untyped-def]
     import daqp
 
-    ns, internal, X = [], [], []
-    for H, g, lb, ub, C, d in probs:
+    def solve(H, g, lb, ub, C, d):  # type: ignore[no-untyped-def]
         n, m = len(g), len(d)
         bu = np.concatenate([ub, np.full(m, 1e30)])
         bl = np.concatenate([lb, d])
@@ -197,21 +204,16 @@ def bench_daqp(probs):  # type: ignore[no-untyped-def]
         A = C if m else np.zeros((0, n))
         t0 = time.perf_counter_ns()
         x, _, flag, info = daqp.solve(H, g, A, bu, bl, sense)
-        ns.append(time.perf_counter_ns() - t0)
-        internal.append(info["solve_time"] + info["setup_time"])
-        X.append(x if flag == 1 else np.full(n, np.nan))
-    return {
-        "python_call_median_us": _median_us(ns),
-        "internal_median_us": float(np.median(internal)) * 1e6,
-        "X": np.array(X),
-    }
+        dt = time.perf_counter_ns() - t0
+        return dt, (x if flag == 1 else np.full(n, np.nan)), info["solve_time"] + info["setup_time"]
+
+    return _timed(probs, solve, 1e6)
 
 
 def bench_proxqp(probs):  # type: ignore[no-untyped-def]
     import proxsuite
 
-    ns, internal, X = [], [], []
-    for H, g, lb, ub, C, d in probs:
+    def solve(H, g, lb, ub, C, d):  # type: ignore[no-untyped-def]
         n, m = len(g), len(d)
         t0 = time.perf_counter_ns()
         qp = proxsuite.proxqp.dense.QP(n, 0, m, True)
@@ -220,14 +222,10 @@ def bench_proxqp(probs):  # type: ignore[no-untyped-def]
         qp.settings.compute_timings = True
         qp.init(H, g, None, None, C if m else None, d if m else None, np.full(m, 1e30) if m else None, lb, ub)
         qp.solve()
-        ns.append(time.perf_counter_ns() - t0)
-        internal.append(qp.results.info.run_time)  # µs
-        X.append(np.array(qp.results.x))
-    return {
-        "python_call_median_us": _median_us(ns),
-        "internal_median_us": float(np.median(internal)),
-        "X": np.array(X),
-    }
+        dt = time.perf_counter_ns() - t0
+        return dt, np.array(qp.results.x), qp.results.info.run_time  # µs
+
+    return _timed(probs, solve, 1.0)
 
 
 def bench_osqp(probs):  # type: ignore[no-untyped-def]
@@ -251,8 +249,8 @@ def bench_osqp(probs):  # type: ignore[no-untyped-def]
         eps_rel=1e-7,
         polishing=False,
     )
-    ns, internal, X = [], [], []
-    for H, g, lb, ub, C, d in probs:
+
+    def solve(H, g, lb, ub, C, d):  # type: ignore[no-untyped-def]
         m = len(d)
         Cf = np.zeros((mmax, n))
         Cf[:m] = C
@@ -263,24 +261,19 @@ def bench_osqp(probs):  # type: ignore[no-untyped-def]
         t0 = time.perf_counter_ns()
         solver.update(q=g, l=lo, u=hi, Px=Px, Ax=Ax)
         r = solver.solve()
-        ns.append(time.perf_counter_ns() - t0)
-        internal.append(r.info.run_time)
-        X.append(r.x)
-    return {
-        "python_call_median_us": _median_us(ns),
-        "internal_median_us": float(np.median(internal)) * 1e6,
-        "X": np.array(X),
-    }
+        return time.perf_counter_ns() - t0, r.x, r.info.run_time
+
+    return _timed(probs, solve, 1e6)
 
 
 def bench_clarabel(probs):  # type: ignore[no-untyped-def]
     import clarabel
     from scipy import sparse
 
-    ns, internal, X = [], [], []
     s = clarabel.DefaultSettings()
     s.verbose = False
-    for H, g, lb, ub, C, d in probs:
+
+    def solve(H, g, lb, ub, C, d):  # type: ignore[no-untyped-def]
         n = len(g)
         A = sparse.csc_matrix(np.vstack([np.eye(n), -np.eye(n), -C]))
         b = np.concatenate([ub, -lb, -d])
@@ -288,14 +281,9 @@ def bench_clarabel(probs):  # type: ignore[no-untyped-def]
         sol = clarabel.DefaultSolver(
             sparse.csc_matrix(np.triu(H)), g, A, b, [clarabel.NonnegativeConeT(len(b))], s
         ).solve()
-        ns.append(time.perf_counter_ns() - t0)
-        internal.append(sol.solve_time)
-        X.append(np.array(sol.x))
-    return {
-        "python_call_median_us": _median_us(ns),
-        "internal_median_us": float(np.median(internal)) * 1e6,
-        "X": np.array(X),
-    }
+        return time.perf_counter_ns() - t0, np.array(sol.x), sol.solve_time
+
+    return _timed(probs, solve, 1e6)
 
 
 def bench_qpsolvers(probs):  # type: ignore[no-untyped-def]

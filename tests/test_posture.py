@@ -18,47 +18,42 @@ TARGET = np.array([0.5500653972029819, -8.515881617131234e-05, 0.180603451166901
 # An arm written independently of pipeline.sim.robot: other names, link lengths of a KUKA iiwa 14
 # (0.36 / 0.42 / 0.40 / 0.126 m), joint 4 bending the other way, collision spheres, boxes,
 # cylinders, an ellipsoid and a mesh, a visual-only geom.
-OTHER_ARM = """
+#: (body, position in its parent [m], joint axis, joint range +-[deg], geoms): each link is a
+#: child of the one before it; the joints are a1..a7.
+OTHER_LINKS = (
+    ("L1", "0 0 0.1575", "0 0 1", 170, '<geom type="sphere" size="0.09" pos="0 0 0.05"/>'
+     '<geom type="sphere" size="0.09" pos="0 -0.02 0.16"/>'),
+    ("L2", "0 0 0.2025", "0 1 0", 120, '<geom type="sphere" size="0.09"/>'
+     '<geom type="cylinder" size="0.075 0.09" pos="0 0 0.12"/>'),
+    ("L3", "0 0 0.2045", "0 0 1", 170, '<geom type="sphere" size="0.08" pos="0 0 0.02"/>'
+     '<geom type="box" size="0.06 0.06 0.07" pos="0 0.02 0.13"/>'
+     '<geom type="box" size="0.2 0.2 0.2" pos="0 0 0.1" contype="0" conaffinity="0" group="2"/>'),
+    ("L4", "0 0 0.2155", "0 -1 0", 120, '<geom type="sphere" size="0.08"/>'
+     '<geom type="ellipsoid" size="0.06 0.07 0.1" pos="0 0 0.1"/>'),
+    ("L5", "0 0 0.1845", "0 0 1", 170, '<geom type="capsule" size="0.06" fromto="0 0 0.02 0 0 0.16"/>'),
+    ("L6", "0 0 0.2155", "0 1 0", 120, '<geom type="mesh" mesh="wrist"/>'),
+    ("L7", "0 0 0.081", "0 0 1", 175, '<geom type="cylinder" size="0.045 0.02" pos="0 0 0.02"/>'
+     '<site name="tool" pos="0 0 0.045"/>'),
+)  # fmt: skip
+
+
+def _chain(links: tuple[tuple[str, str, str, int, str], ...]) -> str:
+    """The ``links`` as MJCF bodies, each nested in the one before it."""
+    xml = ""
+    for i, (name, pos, axis, limit, geoms) in reversed(list(enumerate(links, 1))):
+        joint = f'<joint name="a{i}" type="hinge" axis="{axis}" range="-{limit} {limit}"/>'
+        xml = f'<body name="{name}" pos="{pos}">{joint}{geoms}{xml}</body>'
+    return xml
+
+
+OTHER_ARM = f"""
 <mujoco model="other_arm">
   <compiler angle="degree"/>
   <asset><mesh name="wrist" vertex="-0.05 -0.05 0  0.05 -0.05 0  0.05 0.05 0  -0.05 0.05 0  0 0 0.09  0.01 0.02 -0.04"/></asset>
   <worldbody>
     <body name="base">
       <geom type="cylinder" size="0.1 0.075" pos="0 0 0.075"/>
-      <body name="L1" pos="0 0 0.1575">
-        <joint name="a1" type="hinge" axis="0 0 1" range="-170 170"/>
-        <geom type="sphere" size="0.09" pos="0 0 0.05"/>
-        <geom type="sphere" size="0.09" pos="0 -0.02 0.16"/>
-        <body name="L2" pos="0 0 0.2025">
-          <joint name="a2" type="hinge" axis="0 1 0" range="-120 120"/>
-          <geom type="sphere" size="0.09"/>
-          <geom type="cylinder" size="0.075 0.09" pos="0 0 0.12"/>
-          <body name="L3" pos="0 0 0.2045">
-            <joint name="a3" type="hinge" axis="0 0 1" range="-170 170"/>
-            <geom type="sphere" size="0.08" pos="0 0 0.02"/>
-            <geom type="box" size="0.06 0.06 0.07" pos="0 0.02 0.13"/>
-            <geom type="box" size="0.2 0.2 0.2" pos="0 0 0.1" contype="0" conaffinity="0" group="2"/>
-            <body name="L4" pos="0 0 0.2155">
-              <joint name="a4" type="hinge" axis="0 -1 0" range="-120 120"/>
-              <geom type="sphere" size="0.08"/>
-              <geom type="ellipsoid" size="0.06 0.07 0.1" pos="0 0 0.1"/>
-              <body name="L5" pos="0 0 0.1845">
-                <joint name="a5" type="hinge" axis="0 0 1" range="-170 170"/>
-                <geom type="capsule" size="0.06" fromto="0 0 0.02 0 0 0.16"/>
-                <body name="L6" pos="0 0 0.2155">
-                  <joint name="a6" type="hinge" axis="0 1 0" range="-120 120"/>
-                  <geom type="mesh" mesh="wrist"/>
-                  <body name="L7" pos="0 0 0.081">
-                    <joint name="a7" type="hinge" axis="0 0 1" range="-175 175"/>
-                    <geom type="cylinder" size="0.045 0.02" pos="0 0 0.02"/>
-                    <site name="tool" pos="0 0 0.045"/>
-                  </body>
-                </body>
-              </body>
-            </body>
-          </body>
-        </body>
-      </body>
+      {_chain(OTHER_LINKS)}
     </body>
   </worldbody>
 </mujoco>

@@ -210,10 +210,7 @@ def test_qp_is_allocation_free_in_a_compiled_loop():
     rng = np.random.default_rng(9)
     N, n, m = 50, 7, 14
     probs = [_random_problem(rng, "tick") for _ in range(N)]
-    H = np.array([p[0] for p in probs])
-    g = np.array([p[1] for p in probs])
-    lb = np.array([p[2] for p in probs])
-    ub = np.array([p[3] for p in probs])
+    H, g, lb, ub = (np.array([p[i] for p in probs]) for i in range(4))
     Cs = np.zeros((N, m, n))
     ds = np.zeros((N, m))
     for k, p in enumerate(probs):
