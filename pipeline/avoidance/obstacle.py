@@ -65,6 +65,14 @@ class Obstacle:
     sigma : σ > 0 of the decay ``exp(−(Γ − 1)/σ)`` of the obstacle's velocity field (eq. 10).
     extraction_time : τ > 0 [s]; inside the envelope the normal velocity relative to the surface is
         raised to at least ``depth/τ`` (the push out; see :func:`pipeline.avoidance.modulate`).
+
+    Attributes (set from the parameters, read only)
+    -----------------------------------------------
+    center : reference point ``c`` (d,) [m].
+    rotation : world-from-obstacle rotation (d, d).
+    eta : safety factor per axis (d,).
+    velocity : linear velocity ``v_L`` (d,) [m/s].
+    omega : angular velocity: (1,) in 2D, (3,) in 3D [rad/s].
     """
 
     shape: Superquadric
@@ -77,11 +85,11 @@ class Obstacle:
     tail_effect: bool = False
     sigma: float = 30.0
     extraction_time: float = 0.1
-    _c: np.ndarray = field(init=False, repr=False)
-    _R: np.ndarray = field(init=False, repr=False)
-    _eta: np.ndarray = field(init=False, repr=False)
-    _v: np.ndarray = field(init=False, repr=False)
-    _omega: np.ndarray = field(init=False, repr=False)
+    center: np.ndarray = field(init=False, repr=False)
+    rotation: np.ndarray = field(init=False, repr=False)
+    eta: np.ndarray = field(init=False, repr=False)
+    velocity: np.ndarray = field(init=False, repr=False)
+    omega: np.ndarray = field(init=False, repr=False)
     _row: np.ndarray = field(init=False, repr=False)
     _row_static: np.ndarray = field(init=False, repr=False)
     _a: np.ndarray = field(init=False, repr=False)
@@ -134,11 +142,11 @@ class Obstacle:
                 raise DataError(f"{name} must be a finite number > 0, got {value!r}")
         object.__setattr__(self, "position", tuple(c.tolist()))
         object.__setattr__(self, "orientation", orientation)
-        object.__setattr__(self, "_c", c)
-        object.__setattr__(self, "_R", R)
-        object.__setattr__(self, "_eta", eta)
-        object.__setattr__(self, "_v", v)
-        object.__setattr__(self, "_omega", om)
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "rotation", R)
+        object.__setattr__(self, "eta", eta)
+        object.__setattr__(self, "velocity", v)
+        object.__setattr__(self, "omega", om)
         scale = eta * np.asarray(self.shape.half_axes, float)
         static = pack_row(
             c,
@@ -168,31 +176,6 @@ class Obstacle:
         return self.shape.dim
 
     @property
-    def center(self) -> np.ndarray:
-        """Reference point ``c`` (d,) [m]."""
-        return self._c
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """World-from-obstacle rotation (d, d)."""
-        return self._R
-
-    @property
-    def eta(self) -> np.ndarray:
-        """Safety factor per axis (d,)."""
-        return self._eta
-
-    @property
-    def velocity(self) -> np.ndarray:
-        """Linear velocity ``v_L`` (d,) [m/s]."""
-        return self._v
-
-    @property
-    def omega(self) -> np.ndarray:
-        """Angular velocity: (1,) in 2D, (3,) in 3D [rad/s]."""
-        return self._omega
-
-    @property
     def scale(self) -> np.ndarray:
         """Scaled half axes ``η a`` (d,) [m]."""
         return self._row[obstacle_row(self.dim).slice("scale")]
@@ -204,29 +187,29 @@ class Obstacle:
     # ------------------------------------------------------------------ geometry
     def to_local(self, x: npt.ArrayLike) -> np.ndarray:
         """``x̃ = Rᵀ (x − c)`` for (d,) or (N, d) points."""
-        return (np.asarray(x, dtype=float) - self._c) @ self._R
+        return (np.asarray(x, dtype=float) - self.center) @ self.rotation
 
     def gamma(self, x: npt.ArrayLike, safety: bool = True) -> np.ndarray:
         """Γ(x) of the envelope with (``safety=True``) or without the safety factor."""
-        u = self.to_local(x) / ((self._eta if safety else 1.0) * self._a)
+        u = self.to_local(x) / ((self.eta if safety else 1.0) * self._a)
         return np.sum(u**self._p, axis=-1)
 
     def gammas(self, x: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(Γ without, Γ with the safety factor) at (d,) or (N, d) points, from one transform."""
         xt = self.to_local(x)
         return np.sum((xt / self._a) ** self._p, axis=-1), np.sum(
-            (xt / (self._eta * self._a)) ** self._p, axis=-1
+            (xt / (self.eta * self._a)) ** self._p, axis=-1
         )
 
     def gamma_and_gradient(self, x: npt.ArrayLike, safety: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Γ(x) and the world-frame gradient ∇Γ(x) of the posed envelope."""
-        moved = self.shape.with_pose(self._c, self.orientation)
-        return moved.gamma_and_gradient(x, self._eta if safety else 1.0)
+        moved = self.shape.with_pose(self.center, self.orientation)
+        return moved.gamma_and_gradient(x, self.eta if safety else 1.0)
 
     def point_velocity(self, x: npt.ArrayLike) -> np.ndarray:
         """Rigid-body velocity ``v_L + ω × (x − c)`` of the obstacle at (d,) or (N, d) points (eq. 9)."""
-        r = np.asarray(x, dtype=float) - self._c
-        return self._v + r @ self._W.T
+        r = np.asarray(x, dtype=float) - self.center
+        return self.velocity + r @ self._W.T
 
     # ------------------------------------------------------------------ motion
     def at_pose(self, position: npt.ArrayLike, orientation: Any = None) -> Obstacle:
@@ -235,9 +218,9 @@ class Obstacle:
             self.shape,
             position=tuple(np.asarray(position, float).reshape(-1).tolist()),
             orientation=orientation,
-            linear_velocity=tuple(self._v.tolist()),
-            angular_velocity=self.angular_velocity if self.dim > 3 else tuple(self._omega.tolist()),
-            safety_factor=tuple(self._eta.tolist()),
+            linear_velocity=tuple(self.velocity.tolist()),
+            angular_velocity=self.angular_velocity if self.dim > 3 else tuple(self.omega.tolist()),
+            safety_factor=tuple(self.eta.tolist()),
             reactivity=self.reactivity,
             tail_effect=self.tail_effect,
             sigma=self.sigma,
@@ -247,22 +230,22 @@ class Obstacle:
     def advanced(self, dt: float) -> Obstacle:
         """The obstacle after moving ``dt`` seconds at its constant twist (exact for a constant twist
         about the reference point: ``c + v dt``, orientation rotated by ``ω dt``)."""
-        c = self._c + self._v * dt
+        c = self.center + self.velocity * dt
         d = self.dim
         if d == 2:
             theta = (
                 0.0 if self.orientation is None else float(np.asarray(self.orientation, float).reshape(()))
             )
-            return self.at_pose(c, theta + float(self._omega[0]) * dt)
+            return self.at_pose(c, theta + float(self.omega[0]) * dt)
         if d == 3:
             q = (
                 np.array([1.0, 0.0, 0.0, 0.0])
                 if self.orientation is None
                 else np.asarray(self.orientation, float) / np.linalg.norm(self.orientation)
             )
-            if np.any(self._omega != 0):
+            if np.any(self.omega != 0):
                 from pipeline import so3  # compiled: imported on first use, like the kernels
 
-                q = so3.quat_multiply(so3.quat_exp(self._omega * dt), q)
+                q = so3.quat_multiply(so3.quat_exp(self.omega * dt), q)
             return self.at_pose(c, tuple(q.tolist()))
         return self.at_pose(c, None)

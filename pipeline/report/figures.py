@@ -162,6 +162,16 @@ def _figure_3d(data: list[dict[str, Any]], title: str, height: int, **extra: Any
     return {"data": data, "layout": layout, **extra}
 
 
+def _lines_3d(
+    name: str, group: str, paths: Sequence[np.ndarray], points: int, line: Mapping[str, Any]
+) -> list[dict[str, Any]]:
+    """One 3D line per path (N_i, 3) [m], thinned to ``points``, all under one legend entry ``name``."""
+    return [
+        scatter3d(name, _thin(np.asarray(x), points), legendgroup=group, showlegend=n == 0, line=dict(line))
+        for n, x in enumerate(paths)
+    ]
+
+
 # --------------------------------------------------------------------------- geometry helpers
 
 
@@ -734,14 +744,7 @@ def seds_rollout_figure(
     demonstrations' starts, the demonstrations and ``x*``. An on-demand figure (``"lazy": True``):
     the page draws it when asked, a WebGL scene costs about a second without a GPU."""
     roll = seds_rollouts(m, demos, dt=dt, rollout_steps=rollout_steps) if roll is None else roll
-    data: list[dict[str, Any]] = []
-    for n, x in enumerate(demos):
-        style: dict[str, Any] = {
-            "legendgroup": "demos",
-            "showlegend": n == 0,
-            "line": {"color": "#d62728", "width": 4},
-        }
-        data.append(scatter3d("demonstrations", _thin(x, points), **style))
+    data = _lines_3d("demonstrations", "demos", demos, points, {"color": "#d62728", "width": 4})
     data.append(scatter3d("SEDS rollouts", _roll_lines(roll, points), line={"color": "#1f77b4", "width": 4}))
     data.append(marker3d("attractor x*", m.attractor, {"size": 5, "color": "#000000"}))
     return _figure_3d(data, "SEDS rollouts from the demonstrations' starts (3D)", 460, lazy=True)
@@ -911,27 +914,14 @@ def reach_figure(
     per demonstration (None: not given); ``target`` (3,) the attractor; ``meets``: trial index ->
     the planned meeting point (3,).
     """
-    data: list[dict[str, Any]] = []
-    for n, x in enumerate(demos or []):
-        data.append(
-            scatter3d(
-                "demonstrations",
-                _thin(np.asarray(x), points),
-                legendgroup="demos",
-                showlegend=n == 0,
-                line={"color": "#d62728", "width": 5},
-            )
-        )
-    for n, (_i, x) in enumerate(sorted(nominal.items())):
-        data.append(
-            scatter3d(
-                "nominal (obstacle-free rollout)",
-                _thin(np.asarray(x), points),
-                legendgroup="nominal",
-                showlegend=n == 0,
-                line={"color": "#555555", "width": 2, "dash": "dash"},
-            )
-        )
+    data = _lines_3d("demonstrations", "demos", demos or [], points, {"color": "#d62728", "width": 5})
+    data += _lines_3d(
+        "nominal (obstacle-free rollout)",
+        "nominal",
+        [x for _i, x in sorted(nominal.items())],
+        points,
+        {"color": "#555555", "width": 2, "dash": "dash"},
+    )
     seen: set[str] = set()
     for k, (mode, i, ok, x) in enumerate(paths):
         data.append(
