@@ -540,6 +540,10 @@ class RunFolder:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
+        self.run_json = self.path / "run.json"
+        self.metrics_json = self.path / "metrics.json"
+        self.trials_dir = self.path / "trials"
+        self.recordings_dir = self.path / "recordings"
 
     @classmethod
     def of_trial(cls, trial_path: str | os.PathLike[str]) -> RunFolder:
@@ -550,22 +554,6 @@ class RunFolder:
         return f"RunFolder({str(self.path)!r})"
 
     # ---- paths
-    @property
-    def run_json(self) -> Path:
-        return self.path / "run.json"
-
-    @property
-    def metrics_json(self) -> Path:
-        return self.path / "metrics.json"
-
-    @property
-    def trials_dir(self) -> Path:
-        return self.path / "trials"
-
-    @property
-    def recordings_dir(self) -> Path:
-        return self.path / "recordings"
-
     def trial_npz(self, index: int) -> Path:
         return self.trials_dir / f"{trial_stem(index)}.npz"
 

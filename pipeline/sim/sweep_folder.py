@@ -46,14 +46,8 @@ class SweepFolder:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
-
-    @property
-    def sweep_json(self) -> Path:
-        return self.path / "sweep.json"
-
-    @property
-    def page(self) -> Path:
-        return self.path / "report.html"
+        self.sweep_json = self.path / "sweep.json"
+        self.page = self.path / "report.html"
 
     def run_dir(self, cell_id: str, mode: str) -> Path:
         """The run folder of one cell and mode."""
