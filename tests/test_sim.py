@@ -20,10 +20,8 @@ from pipeline.sim.commands import default_model_path, default_shape_path, load_i
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import TrialContext
 from pipeline.sim.control import (
+    O_AT,
     O_LEN,
-    O_QDOT,
-    O_RATIO,
-    O_XDOT,
     ControlParams,
     ObstacleParams,
     control_tick,
@@ -159,8 +157,8 @@ def test_fused_tick_equals_numpy_reference(mode, gain):
         else:
             control_tick(x, J, q, box, S, P, rows, out, np.zeros((0, 3)), np.zeros((0, 3, 7)))
             ref = reference_tick(x, J, q, box, seds, c)
-        assert np.allclose(out[O_XDOT : O_XDOT + 3], ref["xdot"], rtol=1e-7, atol=1e-9)
-        assert np.allclose(out[O_QDOT : O_QDOT + 7], ref["qdot"], rtol=1e-7, atol=1e-9)
+        assert np.allclose(out[O_AT.xdot : O_AT.xdot + 3], ref["xdot"], rtol=1e-7, atol=1e-9)
+        assert np.allclose(out[O_AT.qdot : O_AT.qdot + 7], ref["qdot"], rtol=1e-7, atol=1e-9)
 
 
 def test_joint_speed_limit_scales_the_whole_vector():
@@ -194,11 +192,11 @@ def test_joint_speed_limit_scales_the_whole_vector():
             np.zeros((0, 3)),
             np.zeros((0, 3, 7)),
         )
-        qd = out[O_QDOT : O_QDOT + 7]
+        qd = out[O_AT.qdot : O_AT.qdot + 7]
         unscaled = J.T @ np.linalg.solve(J @ J.T + 0.05**2 * np.eye(3), -50 * x)
         assert np.max(np.abs(qd) / qmax) <= 1 + 1e-12
         ratio = np.max(np.abs(unscaled) / qmax)
-        assert np.isclose(out[O_RATIO], ratio)
+        assert np.isclose(out[O_AT.ratio], ratio)
         assert np.allclose(qd, unscaled / max(ratio, 1.0))  # same direction, uniformly scaled
 
 

@@ -23,7 +23,7 @@ _TANGENT_EPS = 1e-9
 
 
 @njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def _odd_power(u: float, p: int) -> float:
+def odd_power(u: float, p: int) -> float:
     """``u ** (p − 1)`` for an even integer ``p >= 2``: ``u (u²)^((p−2)/2)``, exponent bits as selects
     (branch free for p <= 16; a generic ``**`` here makes the whole loop several times slower)."""
     e = (p - 2) >> 1
@@ -54,7 +54,7 @@ def gamma_term(xt: float, sc: float, um: float, p: int) -> tuple[float, float]:
         u = um
     elif u < -um:
         u = -um
-    up = _odd_power(u, p)
+    up = odd_power(u, p)
     return up * u, p * up / sc
 
 

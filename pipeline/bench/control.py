@@ -13,6 +13,7 @@ median reported; in the same run the plain-numpy version of the same tick
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -22,7 +23,7 @@ from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.bench.common import BenchRun, Measured, Progress
 from pipeline.sim.campaign import sample_trials
 from pipeline.sim.commands import load_inputs
-from pipeline.sim.control import O_LEN, control_tick, reference_tick
+from pipeline.sim.control import control_tick, reference_tick
 from pipeline.sim.control.tick import arm_tick
 from pipeline.sim.tracking import predict_state
 from pipeline.sim.trial import TrialContext, prepare, simulate_trial
@@ -48,33 +49,33 @@ def _states(ctx: TrialContext, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def _measure(quick: bool, shapes: str | None, say: Progress) -> Measured:
-    """Time the tick on states of a real dynamic trial, the numpy reference tick and bare ``mj_step``."""
-    ctx = load_inputs()  # the embedded model and envelope, default config
-    prep = prepare(ctx)
-    sc = prep.scene
+def _time_ticks(
+    sc: Any,
+    d: Any,
+    states: list[tuple[np.ndarray, np.ndarray]],
+    est: np.ndarray,
+    J: np.ndarray,
+    n: int,
+    tick: Callable[..., None],
+    args: tuple[Any, ...],
+    say: Progress,
+    label: str,
+    info: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-tick times [ns] (n,) of ``tick(x, J_ds, q_qs, *args)`` after 50 warm-up calls (compilation
+    / cache load is start-up cost, not tick cost), timed with the box estimate's extrapolation and
+    ``mj_jacSite`` as the trial loop runs them; and the whole-arm QP's rows ``info[WI_ROWS]`` after
+    each tick (zeros without ``info``)."""
     m = sc.model
-    d = mujoco.MjData(m)
-    n = 2000 if quick else 20000
-    states = _states(ctx, 64)
-    P = prep.params[AvoidanceMode.DYNAMIC]
-    S = prep.seds
-    rows = prep.rows.copy()
-    J = np.zeros((3, m.nv))
-    o = np.zeros(O_LEN)
-    est = np.zeros(13)
-    Xc = np.zeros((0, 3))  # the end-effector only (the paper's controller)
-    Jc = np.zeros((0, 3, 7))
     qs = slice(int(sc.qadr[0]), int(sc.qadr[0]) + 7)
     ds = slice(int(sc.dadr[0]), int(sc.dadr[0]) + 7)
-    # warm-up (compilation / cache load is start-up cost, not tick cost)
     d.qpos[sc.qadr] = states[0][0]
     mujoco.mj_forward(m, d)
     for _ in range(50):
         predict_state(states[0][1], 0.004, est)
         mujoco.mj_jacSite(m, d, J, None, sc.site)
-        control_tick(d.site_xpos[sc.site], J[:, ds], d.qpos[qs], est, S, P, rows, o, Xc, Jc)
-    tick = np.empty(n)
+        tick(d.site_xpos[sc.site], J[:, ds], d.qpos[qs], *args)
+    times, rows_used = np.empty(n), np.empty(n)
     for i in range(n):
         q, box = states[i % len(states)]
         if i % 16 == 0:  # a new state now and then (kinematics outside the timed block)
@@ -84,38 +85,36 @@ def _measure(quick: bool, shapes: str | None, say: Progress) -> Measured:
         t0 = time.perf_counter_ns()
         predict_state(box, 0.004, est)
         mujoco.mj_jacSite(m, d, J, None, sc.site)
-        control_tick(d.site_xpos[sc.site], J[:, ds], d.qpos[qs], est, S, P, rows, o, Xc, Jc)
-        tick[i] = time.perf_counter_ns() - t0
+        tick(d.site_xpos[sc.site], J[:, ds], d.qpos[qs], *args)
+        times[i] = time.perf_counter_ns() - t0
+        rows_used[i] = info[WI_ROWS] if info is not None else 0.0
         if i % 2000 == 0:
-            say(i, n, "control tick")
+            say(i, n, label)
+    return times, rows_used
+
+
+def _measure(quick: bool, shapes: str | None, say: Progress) -> Measured:
+    """Time the tick on states of a real dynamic trial, the numpy reference tick and bare ``mj_step``."""
+    ctx = load_inputs()  # the embedded model and envelope, default config
+    prep = prepare(ctx)
+    sc = prep.scene
+    m = sc.model
+    d = mujoco.MjData(m)
+    n = 2000 if quick else 20000
+    states = _states(ctx, 64)
+    mode = AvoidanceMode.DYNAMIC
+    J = np.zeros((3, m.nv))
+    est = np.zeros(13)
+    qs = slice(int(sc.qadr[0]), int(sc.qadr[0]) + 7)
+    ds = slice(int(sc.dadr[0]), int(sc.dadr[0]) + 7)
+    # the paper's controller (the end-effector only) by control_tick with the box estimate ``est``
+    ee = prep.tick_buffers(mode, est.reshape(1, -1), 0)
+    ee_args = (est, ee.S, ee.P, ee.rows, ee.out, ee.Xc, ee.Jc)
+    tick, _ = _time_ticks(sc, d, states, est, J, n, control_tick, ee_args, say, "control tick")
     # the whole-arm tick (the default): the same states, f + modulation + the link-barrier QP
-    info, lg, ws, iws = prep.arm_scratch()
-    arm_rows = prep.arm_rows.copy()
-    sp = prep.spheres
-    est2 = est.reshape(1, -1)
-    arm = np.empty(n)
-    rows_used = np.empty(n)
-
-    def arm_call() -> None:
-        arm_tick(
-            d.site_xpos[sc.site], J[:, ds], d.qpos[qs], est2, S, P, rows, o, Xc, Jc, d.xanchor, d.xaxis,
-            prep.joint_ids, d.xpos, d.xmat, sp.spheres, sp.links, arm_rows, prep.arm_params, info, lg, ws, iws,
-        )  # fmt: skip
-
-    for _ in range(50):
-        arm_call()
-    for i in range(n):
-        q, box = states[i % len(states)]
-        if i % 16 == 0:
-            d.qpos[sc.qadr] = q
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-        t0 = time.perf_counter_ns()
-        predict_state(box, 0.004, est)
-        mujoco.mj_jacSite(m, d, J, None, sc.site)
-        arm_call()
-        arm[i] = time.perf_counter_ns() - t0
-        rows_used[i] = info[WI_ROWS]
+    wa = prep.arm_arrays(d)
+    arm_args = (tuple(prep.tick_buffers(mode, est.reshape(1, -1), 0)), tuple(wa))
+    arm, rows_used = _time_ticks(sc, d, states, est, J, n, arm_tick, arm_args, say, "whole-arm tick", wa.info)
     # numpy reference of the same tick
     cp = prep.controls[AvoidanceMode.DYNAMIC]
     n_ref = 200 if quick else 2000

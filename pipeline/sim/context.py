@@ -28,7 +28,7 @@ from pipeline.sim.control import (
     pack_params,
     pack_rows,
 )
-from pipeline.sim.control.tick import arm_tick
+from pipeline.sim.control.tick import ArmArrays, TickBuffers, arm_tick, boxes_tick
 from pipeline.sim.envelope import BoxEnvelope, box_envelope
 from pipeline.sim.posture import choose_posture
 from pipeline.sim.scene import Scene, advance_reference, arm_contact, build_scene, obstacle_contact
@@ -227,14 +227,34 @@ class Prepared:
     geom_link: tuple[str, ...] = ()
     posture_index: int = -1
 
-    def arm_scratch(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Fresh (info (WI_LEN + 1,), link_gamma (K, L), ws, iws) for :func:`~pipeline.sim.control.tick.arm_tick`
-        (the last info entry is the ``scale_after`` flag)."""
+    def tick_buffers(self, mode: AvoidanceMode, boxes: np.ndarray, n_points: int) -> TickBuffers:
+        """Fresh :class:`~pipeline.sim.control.tick.TickBuffers` of a trial in ``mode``: the box
+        estimates ``boxes`` (nb, B_LEN) (the caller's array), a copy of the obstacle rows, a zero
+        output and ``n_points`` extra control points."""
+        n = n_points
+        return TickBuffers(
+            boxes,
+            self.seds,
+            self.params[mode],
+            self.rows.copy(),
+            np.zeros(O_LEN),
+            np.zeros((n, 3)),
+            np.zeros((n, 3, 7)),
+        )
+
+    def arm_arrays(self, d: Any) -> ArmArrays:
+        """Fresh :class:`~pipeline.sim.control.tick.ArmArrays` of :func:`~pipeline.sim.control.tick.arm_tick`
+        on the MuJoCo data ``d`` of this scene: a copy of the arm's rows, a new workspace and
+        info (the last info entry is the ``scale_after`` flag)."""
         K, L = self.arm_rows.shape[0], self.spheres.links.shape[0]
         info = np.zeros(WI_LEN + 1)
         info[-1] = 1.0 if self.scale_after else 0.0
         ws, iws = wholearm_workspace(self.spheres, K, 7)
-        return info, np.zeros((K, L)), ws, iws
+        sp = self.spheres
+        return ArmArrays(
+            d.xanchor, d.xaxis, self.joint_ids, d.xpos, d.xmat, sp.spheres, sp.links, self.arm_rows.copy(),
+            self.arm_params, info, np.zeros((K, L)), ws, iws,
+        )  # fmt: skip
 
 
 _CACHE: dict[str, Prepared] = {}
@@ -467,37 +487,13 @@ def _warmup(prep: Prepared) -> None:
     box[3] = 1.0
     est = np.zeros(B_LEN)
     predict_state(box, 0.001, est)
-    out = np.zeros(O_LEN)
     ds = slice(int(sc.dadr[0]), int(sc.dadr[0]) + 7) if np.all(np.diff(sc.dadr) == 1) else sc.dadr
     qs = slice(int(sc.qadr[0]), int(sc.qadr[0]) + 7) if np.all(np.diff(sc.qadr) == 1) else sc.qadr
-    npt = len(prep.points)
-    info, lg, ws, iws = prep.arm_scratch()
-    for P in prep.params.values():
-        arm_tick(  # compiles control_tick too
-            d.site_xpos[sc.site],
-            J[:, ds],
-            d.qpos[qs],
-            est.reshape(1, -1),
-            prep.seds,
-            P,
-            prep.rows.copy(),
-            out,
-            np.zeros((npt, 3)),
-            np.zeros((npt, 3, 7)),
-            d.xanchor,
-            d.xaxis,
-            prep.joint_ids,
-            d.xpos,
-            d.xmat,
-            prep.spheres.spheres,
-            prep.spheres.links,
-            prep.arm_rows.copy(),
-            prep.arm_params,
-            info,
-            lg,
-            ws,
-            iws,
-        )
+    arm = tuple(prep.arm_arrays(d))
+    for mode in prep.params:
+        buffers = tuple(prep.tick_buffers(mode, est.reshape(1, -1), len(prep.points)))
+        arm_tick(d.site_xpos[sc.site], J[:, ds], d.qpos[qs], buffers, arm)
+        boxes_tick(d.site_xpos[sc.site], J[:, ds], d.qpos[qs], buffers)
     q = prep.q_home.copy()
     advance_reference(
         q, np.zeros(7), 0.001, np.ascontiguousarray(sc.q_range[:, 0]), np.ascontiguousarray(sc.q_range[:, 1])

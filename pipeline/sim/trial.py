@@ -32,7 +32,7 @@ import numpy as np
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import Prepared, TrialContext, advance_reference, prepare
-from pipeline.sim.control import B_LEN, O_GBOX, O_LEN, O_QDOT, O_RATIO, O_XDOT
+from pipeline.sim.control import B_LEN, O_AT
 from pipeline.sim.control.tick import arm_tick, boxes_tick
 from pipeline.sim.envelope import BoxEnvelope, box_envelope
 from pipeline.sim.reach import reach_nominal, start_posture
@@ -188,7 +188,6 @@ class _Trial:
         m = self.m = sc.model
         self.d = mujoco.MjData(m)
         mode = AvoidanceMode.parse(spec.avoidance)
-        self.P = prep.params[mode]
         self.dt = m.opt.timestep
         self.ctrl_every = round(1.0 / (cfg.control.rate * self.dt))
         self.qs, self.ds = _chain(sc.qadr), _chain(sc.dadr)
@@ -206,7 +205,6 @@ class _Trial:
         self.est = np.zeros((len(self.boxes), B_LEN))
         self.q_ref = self._launch()
         self.sensing = self.boxes[0].sensing
-        self.rows = prep.rows.copy()
         dur = cfg.scenario.max_duration if spec.max_duration is None else spec.max_duration
         self.max_steps = round(dur / self.dt)
         self.min_steps = round(spec.duration / self.dt)
@@ -218,15 +216,16 @@ class _Trial:
         self.J = np.zeros((3, m.nv))
         self.pts = [int(b) for b in prep.points]
         n_pts = len(self.pts) if mode != AvoidanceMode.NONE else 0
-        self.Xc = np.zeros((n_pts, 3))
-        self.Jc = np.zeros((n_pts, 3, 7))
+        buffers = prep.tick_buffers(mode, self.est, n_pts)
+        self.Xc, self.Jc, self.out = buffers.Xc, buffers.Jc, buffers.out
+        self.buffers = tuple(buffers)  # a plain tuple: numba's fast dispatch (see TickBuffers)
         self.Jtmp = np.zeros((3, m.nv))
         self.cur = self.boxes[0].state
-        self.out = np.zeros(O_LEN)
         self.whole_arm = prep.whole_arm
         if self.whole_arm:
-            self.arm_info, self.link_gamma, self.ws, self.iws = prep.arm_scratch()
-            self.arm_rows = prep.arm_rows.copy()
+            arm = prep.arm_arrays(self.d)
+            self.arm_info = arm.info
+            self.arm = tuple(arm)
         self.relaxed_ticks = 0
         self.hit = np.zeros(m.ngeom, dtype=bool)
         self.contact_flag = self.any_contact = self.sat_flag = False
@@ -295,50 +294,15 @@ class _Trial:
             mujoco.mj_jacBody(m, d, self.Jtmp, None, b)
             self.Jc[c] = self.Jtmp[:, self.ds]
         out = self.out
+        x, J, q = d.site_xpos[sc.site], self.J[:, self.ds], d.qpos[self.qs]
         if self.whole_arm:
-            sp = self.prep.spheres
-            arm_tick(
-                d.site_xpos[sc.site],
-                self.J[:, self.ds],
-                d.qpos[self.qs],
-                cur,
-                self.prep.seds,
-                self.P,
-                self.rows,
-                out,
-                self.Xc,
-                self.Jc,
-                d.xanchor,
-                d.xaxis,
-                self.prep.joint_ids,
-                d.xpos,
-                d.xmat,
-                sp.spheres,
-                sp.links,
-                self.arm_rows,
-                self.prep.arm_params,
-                self.arm_info,
-                self.link_gamma,
-                self.ws,
-                self.iws,
-            )
+            arm_tick(x, J, q, self.buffers, self.arm)
             if self.arm_info[WI_SLACK] > 1e-9:
                 self.relaxed_ticks += 1
         else:
-            boxes_tick(
-                d.site_xpos[sc.site],
-                self.J[:, self.ds],
-                d.qpos[self.qs],
-                cur,
-                self.prep.seds,
-                self.P,
-                self.rows,
-                out,
-                self.Xc,
-                self.Jc,
-            )
-        qdot = out[O_QDOT : O_QDOT + 7]
-        if out[O_RATIO] > 1.0:
+            boxes_tick(x, J, q, self.buffers)
+        qdot = out[O_AT.qdot : O_AT.qdot + 7]
+        if out[O_AT.ratio] > 1.0:
             self.sat_ticks += 1
             self.sat_flag = True
         advance_reference(self.q_ref, qdot, self.ctrl_every * self.dt, self.q_lo, self.q_hi)
@@ -364,8 +328,8 @@ class _Trial:
             rec.box_orientation_est[k] = bquat
         rec.box_linvel[k] = d.qvel[bv : bv + 3]
         rec.box_angvel[k] = d.xmat[sc.box_body].reshape(3, 3) @ d.qvel[bv + 3 : bv + 6]
-        rec.xdot_cmd[k] = self.out[O_XDOT : O_XDOT + 3]
-        rec.gamma_box[k] = self.out[O_GBOX]
+        rec.xdot_cmd[k] = self.out[O_AT.xdot : O_AT.xdot + 3]
+        rec.gamma_box[k] = self.out[O_AT.gamma_box]
         clr = 1.0
         lc = rec.link_clearance[k]
         lc[:] = 1.0

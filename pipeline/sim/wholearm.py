@@ -69,6 +69,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from pipeline.avoidance.kernels import gamma_term, odd_power
 from pipeline.avoidance.layout import obstacle_row
 from pipeline.errors import DataError
 from pipeline.sim.qp import I_ITER, I_SLACK, INFO_LEN, qp_solve
@@ -413,26 +414,12 @@ def _row_factor(row: np.ndarray, mink: bool) -> float:  # pragma: no cover - com
     return (smax + smin) / (2.0 * math.sqrt(smax * smin))
 
 
-@njit(cache=True, inline="always")
-def _pow_odd(u: float, p: int) -> float:  # pragma: no cover - compiled
-    """u^(p − 1) for an even integer p ≥ 2 (u (u²)^((p − 2)/2) by squaring; a generic ``**`` is slow)."""
-    e = (p - 2) >> 1
-    b = u * u
-    r = u
-    while e > 0:
-        if e & 1:
-            r *= b
-        b *= b
-        e >>= 1
-    return r
-
-
 @njit(cache=True)
 def _gamma_inflated(
-    rows: np.ndarray, k: int, X: np.ndarray, s: int, infl: float, grad: np.ndarray, want_grad: bool
+    rows: np.ndarray, k: int, X: np.ndarray, s: int, infl: float, grad: np.ndarray
 ) -> float:  # pragma: no cover - compiled
     """Γ of obstacle row k's envelope with half axes scale + infl at the point X[s]; its world
-    gradient into grad when ``want_grad``."""
+    gradient into grad."""
     r0 = X[s, 0] - rows[k, _R_C]
     r1 = X[s, 1] - rows[k, _R_C + 1]
     r2 = X[s, 2] - rows[k, _R_C + 2]
@@ -442,31 +429,18 @@ def _gamma_inflated(
     gl2 = 0.0
     for j in range(3):
         xt = rows[k, _R_R + j] * r0 + rows[k, _R_R + 3 + j] * r1 + rows[k, _R_R + 6 + j] * r2  # (Rᵀ r)_j
-        sc = rows[k, _R_SCALE + j] + infl
-        u = xt / sc
-        um = rows[k, _R_UMAX + j]
-        if u > um:
-            u = um
-        elif u < -um:
-            u = -um
-        pw = int(rows[k, _R_P + j])
-        up = _pow_odd(u, pw)
-        g += up * u
-        if want_grad:
-            gj = pw * up / sc
-            if j == 0:
-                gl0 = gj
-            elif j == 1:
-                gl1 = gj
-            else:
-                gl2 = gj
-    if want_grad:
-        for i in range(3):
-            grad[i] = (
-                rows[k, _R_R + 3 * i] * gl0
-                + rows[k, _R_R + 3 * i + 1] * gl1
-                + rows[k, _R_R + 3 * i + 2] * gl2
-            )
+        gu, gj = gamma_term(xt, rows[k, _R_SCALE + j] + infl, rows[k, _R_UMAX + j], int(rows[k, _R_P + j]))
+        g += gu
+        if j == 0:
+            gl0 = gj
+        elif j == 1:
+            gl1 = gj
+        else:
+            gl2 = gj
+    for i in range(3):
+        grad[i] = (
+            rows[k, _R_R + 3 * i] * gl0 + rows[k, _R_R + 3 * i + 1] * gl1 + rows[k, _R_R + 3 * i + 2] * gl2
+        )
     return g
 
 
@@ -616,7 +590,7 @@ def _barrier_rows(
                 u0 = min(max((R00 * r0 + R10 * r1 + R20 * r2) * i0, -m0), m0)
                 u1 = min(max((R01 * r0 + R11 * r1 + R21 * r2) * i1, -m1), m1)
                 u2 = min(max((R02 * r0 + R12 * r1 + R22 * r2) * i2, -m2), m2)
-                gs = _pow_odd(u0, p0) * u0 + _pow_odd(u1, p1) * u1 + _pow_odd(u2, p2) * u2
+                gs = odd_power(u0, p0) * u0 + odd_power(u1, p1) * u1 + odd_power(u2, p2) * u2
                 if gs < best:
                     best = gs
                     sb = si
@@ -628,7 +602,7 @@ def _barrier_rows(
             if sb < 0 or not (best < gon):
                 continue
             p = X[sb]
-            gam = _gamma_inflated(rows, k, X, sb, c * spheres[sb, S_R], grad, True)
+            gam = _gamma_inflated(rows, k, X, sb, c * spheres[sb, S_R], grad)
             gn = math.sqrt(grad[0] * grad[0] + grad[1] * grad[1] + grad[2] * grad[2])
             if not (gn > 0.0):
                 skipped += 1  # at the envelope's centre: no direction

@@ -1,7 +1,7 @@
 """The 1 kHz Cartesian controller of the dodge trials.
 
 * :mod:`~pipeline.sim.control.layout`: the packed vectors the tick reads and writes (parameters,
-  box state, output; ``P_*``, ``B_LEN``, ``O_*`` offsets generated from them);
+  box state, output; their offsets records ``P_AT``, ``B_AT``, ``O_AT`` and lengths);
 * :mod:`~pipeline.sim.control.params`: :class:`ControlParams` (with an :class:`ObstacleParams` per obstacle) and their packing
   (:func:`pack_params`, :func:`pack_rows`);
 * :mod:`~pipeline.sim.control.tick`: the fused, compiled :func:`control_tick` (SEDS ``f`` →
@@ -16,12 +16,8 @@ from __future__ import annotations
 from pipeline.sim.control.layout import (
     B_LEN,
     BOX,
-    O_GBOX,
-    O_GTAB,
+    O_AT,
     O_LEN,
-    O_QDOT,
-    O_RATIO,
-    O_XDOT,
     OUT,
     PARAMS,
 )
@@ -33,12 +29,8 @@ __all__ = [
     "BOX",
     "B_LEN",
     "OUT",
-    "O_GBOX",
-    "O_GTAB",
+    "O_AT",
     "O_LEN",
-    "O_QDOT",
-    "O_RATIO",
-    "O_XDOT",
     "PARAMS",
     "ControlParams",
     "ObstacleParams",

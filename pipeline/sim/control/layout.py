@@ -1,20 +1,32 @@
 """Packed vectors of the control tick: its parameters, the box state it reads, the output it writes.
 
-Each is one :class:`~pipeline.packed.PackedLayout`; the module-level ``P_*``, ``B_*`` and
-``O_*`` ints are generated from them (numba freezes them into the compiled tick). The obstacle
-rows the tick modulates around are :func:`pipeline.avoidance.layout.obstacle_row` ``(3)``
-(:data:`ROW`).
+Each is one :class:`~pipeline.packed.PackedLayout` with its offsets record, a namedtuple of the
+field offsets and ``width`` (:data:`P_AT`, :data:`B_AT`, :data:`O_AT`: ``P[P_AT.ik_damping]``,
+``out[O_AT.qdot : O_AT.qdot + 7]``), like the obstacle rows' :data:`ROW` (numba freezes these
+records into the compiled tick). The obstacle rows the tick modulates around are
+:func:`pipeline.avoidance.layout.obstacle_row` ``(3)`` (:data:`ROW`).
 """
 
 from __future__ import annotations
 
+import collections
+from collections.abc import Sequence
+
 from pipeline.avoidance.layout import obstacle_row
 from pipeline.packed import PackedLayout
 
-__all__ = ["BOX", "OUT", "PARAMS", "ROW"]
+__all__ = ["BOX", "B_AT", "B_LEN", "OUT", "O_AT", "O_LEN", "PARAMS", "P_AT", "P_LEN", "ROW"]
+
+
+def _layout(name: str, fields: Sequence[tuple[str, int]]) -> PackedLayout:
+    """A layout whose ``offsets`` is a namedtuple ``name`` of the field offsets and ``width``."""
+    record = collections.namedtuple(name, [field for field, _ in fields] + ["width"])  # type: ignore[misc]
+    return PackedLayout(fields, offsets_type=record)
+
 
 #: the parameter vector of :func:`pipeline.sim.control.control_tick` (:func:`~pipeline.sim.control.pack_params`)
-PARAMS = PackedLayout(
+PARAMS = _layout(
+    "ParamOffsets",
     [
         ("mode", 1),  # AvoidanceMode value
         ("ik_damping", 1),  # λ [m] of the damped least squares
@@ -31,42 +43,20 @@ PARAMS = PackedLayout(
         ("speed_gain", 1),  # [s/m] box envelope scaled by (1 + gain |v_box|)
         ("max_ds_speed", 1),  # [m/s] cap on |f(x)| (0: none)
         ("points_gamma", 1),  # extra control points join the IK while their Γ of the box < this
-    ]
+    ],
 )
 #: the box state estimate the tick reads: body origin [m], quaternion w x y z, linear velocity
 #: [m/s] and angular velocity [rad/s], world frame
-BOX = PackedLayout([("p", 3), ("q", 4), ("v", 3), ("w", 3)])
+BOX = _layout("BoxOffsets", [("p", 3), ("q", 4), ("v", 3), ("w", 3)])
 #: what the tick writes: commanded xdot [m/s], qdot [rad/s] after speed scaling, the speed ratio
 #: max|q̇_i|/q̇max_i before scaling, Γ of the box and the table, |f(x)| [m/s]
-OUT = PackedLayout(
-    [("xdot", 3), ("qdot", 7), ("ratio", 1), ("gamma_box", 1), ("gamma_table", 1), ("f_norm", 1)]
+OUT = _layout(
+    "OutOffsets",
+    [("xdot", 3), ("qdot", 7), ("ratio", 1), ("gamma_box", 1), ("gamma_table", 1), ("f_norm", 1)],
 )
 #: offsets of the packed obstacle rows (box, table), frozen into the tick
 ROW = obstacle_row(3).offsets
 
-P_MODE = PARAMS.offset("mode")
-P_LAMBDA = PARAMS.offset("ik_damping")
-P_NULL = PARAMS.offset("null_gain")
-P_BOX_SCALE = PARAMS.offset("box_scale")
-P_BOX_OFF = PARAMS.offset("box_offset")
-P_BOX_Q = PARAMS.offset("box_quat")
-P_CBF_ALPHA = PARAMS.offset("cbf_alpha")
-P_MARGIN = PARAMS.offset("speed_margin")
-P_QDMAX = PARAMS.offset("qdot_max")
-P_QREST = PARAMS.offset("q_rest")
-P_TABLE_ON = PARAMS.offset("table_on")
-P_SLIDE = PARAMS.offset("slide")
-P_SPEED_GAIN = PARAMS.offset("speed_gain")
-P_FMAX = PARAMS.offset("max_ds_speed")
-P_XP_GON = PARAMS.offset("points_gamma")
-P_LEN = PARAMS.width
-
-B_LEN = BOX.width
-
-O_XDOT = OUT.offset("xdot")
-O_QDOT = OUT.offset("qdot")
-O_RATIO = OUT.offset("ratio")
-O_GBOX = OUT.offset("gamma_box")
-O_GTAB = OUT.offset("gamma_table")
-O_FN = OUT.offset("f_norm")
-O_LEN = OUT.width
+#: the offsets records of the three vectors (``P_AT.mode`` … ``O_AT.f_norm``) and their lengths
+P_AT, B_AT, O_AT = PARAMS.offsets, BOX.offsets, OUT.offsets
+P_LEN, B_LEN, O_LEN = PARAMS.width, BOX.width, OUT.width

@@ -22,6 +22,7 @@ so that a Python caller pays one dispatch per tick. The same maths in plain nump
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -31,33 +32,10 @@ from pipeline.avoidance.cbf import filter_kernel
 from pipeline.avoidance.kernels import modulate_point_kernel, scratch_size
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.seds.model import packed_layout
-from pipeline.sim.control.layout import (
-    O_FN,
-    O_GBOX,
-    O_GTAB,
-    O_QDOT,
-    O_RATIO,
-    O_XDOT,
-    P_BOX_OFF,
-    P_BOX_Q,
-    P_BOX_SCALE,
-    P_CBF_ALPHA,
-    P_FMAX,
-    P_LAMBDA,
-    P_MARGIN,
-    P_MODE,
-    P_NULL,
-    P_QDMAX,
-    P_QREST,
-    P_SLIDE,
-    P_SPEED_GAIN,
-    P_TABLE_ON,
-    P_XP_GON,
-    ROW,
-)
+from pipeline.sim.control.layout import O_AT, P_AT, ROW
 from pipeline.sim.wholearm import wholearm_qdot
 
-__all__ = ["arm_tick", "boxes_tick", "control_tick"]
+__all__ = ["ArmArrays", "TickBuffers", "arm_tick", "boxes_tick", "control_tick"]
 
 _SEDS = packed_layout(3)
 S_LOGW = _SEDS.offset("log_weight")
@@ -131,13 +109,20 @@ def _fill_box_row(
     R = R(q_box ⊗ q_shape), velocity of the reference point and skew(ω) (zero when not dynamic)."""
     qb = np.empty(4)  # q_box ⊗ q_shape
     qb[0], qb[1], qb[2], qb[3] = so3.qmul(
-        box[3], box[4], box[5], box[6], P[P_BOX_Q], P[P_BOX_Q + 1], P[P_BOX_Q + 2], P[P_BOX_Q + 3]
+        box[3],
+        box[4],
+        box[5],
+        box[6],
+        P[P_AT.box_quat],
+        P[P_AT.box_quat + 1],
+        P[P_AT.box_quat + 2],
+        P[P_AT.box_quat + 3],
     )
     Rb = np.empty((3, 3))
     R = np.empty((3, 3))
     so3.rotation_from_quat(box[3:7], Rb)
     so3.rotation_from_quat(qb, R)
-    off = P[P_BOX_OFF : P_BOX_OFF + 3]
+    off = P[P_AT.box_offset : P_AT.box_offset + 3]
     r = np.empty(3)
     for i in range(3):
         r[i] = Rb[i, 0] * off[0] + Rb[i, 1] * off[1] + Rb[i, 2] * off[2]
@@ -184,42 +169,42 @@ def _avoid(
     (pipeline.avoidance's fused single-point kernel; the rows carry zero twist when quasi-static)."""
     K = rows.shape[0]
     if mode == _CBF:
-        filter_kernel(rows, x, f, P[P_CBF_ALPHA], np.inf, 1e6, ROW, out, np.empty(K), np.empty(K))
+        filter_kernel(rows, x, f, P[P_AT.cbf_alpha], np.inf, 1e6, ROW, out, np.empty(K), np.empty(K))
     else:
-        modulate_point_kernel(rows, x, f, P[P_SLIDE], out, np.empty(scratch_size(K, 3)))
+        modulate_point_kernel(rows, x, f, P[P_AT.slide], out, np.empty(scratch_size(K, 3)))
 
 
 @numba.njit(cache=True, inline="always")
 def _posture(P: np.ndarray, q: np.ndarray) -> np.ndarray:  # pragma: no cover
     """Null-space posture velocity ``z = k (q_rest − q)`` (7,)."""
-    kn = P[P_NULL]
+    kn = P[P_AT.null_gain]
     z = np.empty(7)
     for k in range(7):
-        z[k] = kn * (P[P_QREST + k] - q[k])
+        z[k] = kn * (P[P_AT.q_rest + k] - q[k])
     return z
 
 
 @numba.njit(cache=True, inline="always")
 def _scale_to_limits(P: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
-    """Joint speed limits: the ratio ``max_i |q̇_i| / (margin q̇max_i)`` into ``out[O_RATIO]``, and
+    """Joint speed limits: the ratio ``max_i |q̇_i| / (margin q̇max_i)`` into ``out[O_AT.ratio]``, and
     the whole ``q̇`` in ``out`` divided by it when it exceeds 1 (direction kept)."""
     ratio = 0.0
     for k in range(7):
-        rk = abs(out[O_QDOT + k]) / (P[P_MARGIN] * P[P_QDMAX + k])
+        rk = abs(out[O_AT.qdot + k]) / (P[P_AT.speed_margin] * P[P_AT.qdot_max + k])
         if rk > ratio:
             ratio = rk
-    out[O_RATIO] = ratio
+    out[O_AT.ratio] = ratio
     if ratio > 1.0:
         for k in range(7):
-            out[O_QDOT + k] /= ratio
+            out[O_AT.qdot + k] /= ratio
 
 
 @numba.njit(cache=True)
 def _dls_ik(
     J: np.ndarray, xdot: np.ndarray, q: np.ndarray, P: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover
-    """End-effector DLS IK with the posture in the null space into ``out[O_QDOT:]`` (unscaled)."""
-    lam = P[P_LAMBDA]
+    """End-effector DLS IK with the posture in the null space into ``out[O_AT.qdot:]`` (unscaled)."""
+    lam = P[P_AT.ik_damping]
     # A = J Jᵀ + λ² I (3×3), solve by explicit inverse (symmetric positive definite)
     A = np.empty((3, 3))
     for i in range(3):
@@ -255,7 +240,7 @@ def _dls_ik(
     for i in range(3):
         y[i] = Ai[i, 0] * r[0] + Ai[i, 1] * r[1] + Ai[i, 2] * r[2]
     for k in range(7):
-        out[O_QDOT + k] = z[k] + J[0, k] * y[0] + J[1, k] * y[1] + J[2, k] * y[2]
+        out[O_AT.qdot + k] = z[k] + J[0, k] * y[0] + J[1, k] * y[1] + J[2, k] * y[2]
 
 
 @numba.njit(cache=True)
@@ -278,7 +263,7 @@ def _point_tasks(
         for k in range(7):
             Js[i, k] = J[i, k]
         t[i] = xd[i]
-    gon = P[P_XP_GON]
+    gon = P[P_AT.points_gamma]
     nn = np.empty(3)
     vv = np.empty(3)
     vc = np.empty(3)
@@ -326,16 +311,16 @@ def _extra_points(
     posture in its null space as before; then the joint speed scaling.
     """
     m = Xc.shape[0]
-    ratio0 = out[O_RATIO]
+    ratio0 = out[O_AT.ratio]
     qe = np.empty(7)
     for k in range(7):
-        qe[k] = out[O_QDOT + k] * (ratio0 if ratio0 > 1.0 else 1.0)
+        qe[k] = out[O_AT.qdot + k] * (ratio0 if ratio0 > 1.0 else 1.0)
     Js = np.zeros((3 + 3 * m, 7))
     t = np.zeros(3 + 3 * m)
     n_rows = _point_tasks(J, xd, qe, P, rows, mode, Xc, Jc, Js, t)
     if n_rows == 3:
         return
-    lam = P[P_LAMBDA]
+    lam = P[P_AT.ik_damping]
     z = _posture(P, q)
     A = np.empty((n_rows, n_rows))
     r = np.empty(n_rows)
@@ -355,7 +340,7 @@ def _extra_points(
         qd = z[k]
         for i in range(n_rows):
             qd += Js[i, k] * y[i]
-        out[O_QDOT + k] = qd
+        out[O_AT.qdot + k] = qd
     _scale_to_limits(P, out)
 
 
@@ -363,13 +348,69 @@ def _extra_points(
 def _ds_velocity(
     x: np.ndarray, S: np.ndarray, P: np.ndarray, f: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover
-    """``f(x)`` into ``f``, its norm into ``out[O_FN]``, then the DS's speed cap (direction kept)."""
+    """``f(x)`` into ``f``, its norm into ``out[O_AT.f_norm]``, then the DS's speed cap (direction kept)."""
     _seds_f(x, S, f)
-    out[O_FN] = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-    if P[P_FMAX] > 0.0 and out[O_FN] > P[P_FMAX]:
-        sc = P[P_FMAX] / out[O_FN]
+    out[O_AT.f_norm] = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    if P[P_AT.max_ds_speed] > 0.0 and out[O_AT.f_norm] > P[P_AT.max_ds_speed]:
+        sc = P[P_AT.max_ds_speed] / out[O_AT.f_norm]
         for i in range(3):
             f[i] *= sc
+
+
+class TickBuffers(NamedTuple):
+    """The arrays of the control tick that a trial allocates once (the caller writes ``boxes``,
+    ``Xc`` and ``Jc`` before each tick and reads ``out`` after it).
+
+    ``boxes`` (nb, B_LEN) box state estimates (layout :data:`~pipeline.sim.control.layout.BOX`:
+    body origin, quaternion w x y z, linear velocity [m/s], angular velocity [rad/s], world frame);
+    ``S`` packed SEDS rows (:meth:`~pipeline.seds.model.SedsModel.packed` of a 3D model); ``P``
+    packed parameters (:func:`~pipeline.sim.control.pack_params`); ``rows`` (nb + 1, width) packed
+    obstacles, the boxes then the table (:func:`~pipeline.sim.control.pack_rows`; the box rows'
+    pose and twist are written by the tick); ``out`` (O_LEN,) receives (layout
+    :data:`~pipeline.sim.control.layout.OUT`) xdot (3) [m/s], qdot (7) [rad/s] after speed
+    scaling, the speed ratio max|q̇_i|/q̇max_i before scaling, the smallest Γ of the boxes, Γ of
+    the table, and |f(x)|; ``Xc`` (m, 3) positions and ``Jc`` (m, 3, 7) Jacobians of extra control
+    points (m = 0: the end-effector only, the paper).
+
+    The compiled ticks take it as a plain ``tuple(buffers)``: numba's dispatch of a namedtuple
+    argument from Python costs microseconds a call (a plain tuple of arrays takes its fast path).
+    """
+
+    boxes: np.ndarray
+    S: np.ndarray
+    P: np.ndarray
+    rows: np.ndarray
+    out: np.ndarray
+    Xc: np.ndarray
+    Jc: np.ndarray
+
+
+class ArmArrays(NamedTuple):
+    """The whole-arm arrays of :func:`arm_tick` (passed as a plain ``tuple``, see :class:`TickBuffers`).
+
+    ``xanchor`` … ``xmat``: MuJoCo's ``data`` arrays (read after ``mj_step1``); ``jnt`` (7,) joint
+    ids; ``spheres`` / ``links``: :class:`~pipeline.sim.wholearm.ArmSpheres`; ``rows`` (nb + 1,
+    width) the obstacle rows of the link barriers (rows 0..nb−1 written per tick from the boxes,
+    the others static: the table, Γ centred on its top); ``params``:
+    :func:`~pipeline.sim.wholearm.pack_wholearm`; ``info`` (WI_LEN + 1,): the QP's info, last entry
+    1 when the whole-vector scaling is applied after the QP; ``link_gamma`` (nb + 1, L) each link's
+    smallest inflated Γ per obstacle; ``ws`` / ``iws`` scratch
+    (:func:`~pipeline.sim.wholearm.wholearm_workspace`).
+    """
+
+    xanchor: np.ndarray
+    xaxis: np.ndarray
+    jnt: np.ndarray
+    xpos: np.ndarray
+    xmat: np.ndarray
+    spheres: np.ndarray
+    links: np.ndarray
+    rows: np.ndarray
+    params: np.ndarray
+    info: np.ndarray
+    link_gamma: np.ndarray
+    ws: np.ndarray
+    iws: np.ndarray
 
 
 @numba.njit(cache=True)
@@ -388,61 +429,50 @@ def control_tick(
     """One control tick: f → modulation / CBF → DLS IK (+ extra control points) → joint speed scaling.
 
     x (3,) end-effector position [m]; J (3, 7) position Jacobian of the controlled joints;
-    q (7,) joint positions [rad]; box (B_LEN,) box state estimate (layout
-    :data:`~pipeline.sim.control.layout.BOX`: body origin, quaternion w x y z, linear velocity
-    [m/s], angular velocity [rad/s], world frame); S packed SEDS rows
-    (:meth:`~pipeline.seds.model.SedsModel.packed` of a 3D model); P packed parameters
-    (:func:`~pipeline.sim.control.pack_params`); rows (2, width) packed obstacles, box then table
-    (:func:`~pipeline.sim.control.pack_rows`; the box row's pose and twist are written here);
-    out (O_LEN,) receives (layout :data:`~pipeline.sim.control.layout.OUT`) xdot (3) [m/s],
-    qdot (7) [rad/s] after speed scaling, the speed ratio max|q̇_i|/q̇max_i before scaling, Γ of
-    box and table, and |f(x)|. Xc (m, 3) positions and Jc (m, 3, 7) Jacobians of extra control
-    points (m = 0: the end-effector only, the paper).
+    q (7,) joint positions [rad]; box (B_LEN,) the box state estimate; S, P, out, Xc, Jc and rows
+    (2, width), box then table: as in :class:`TickBuffers`.
     """
     boxes = np.empty((1, box.shape[0]))
     for i in range(box.shape[0]):
         boxes[0, i] = box[i]
-    boxes_tick(x, J, q, boxes, S, P, rows, out, Xc, Jc)
+    _tick(x, J, q, TickBuffers(boxes, S, P, rows, out, Xc, Jc))
 
 
 @numba.njit(cache=True)
 def boxes_tick(
-    x: np.ndarray,
-    J: np.ndarray,
-    q: np.ndarray,
-    boxes: np.ndarray,
-    S: np.ndarray,
-    P: np.ndarray,
-    rows: np.ndarray,
-    out: np.ndarray,
-    Xc: np.ndarray,
-    Jc: np.ndarray,
+    x: np.ndarray, J: np.ndarray, q: np.ndarray, buffers: tuple[np.ndarray, ...]
 ) -> None:  # pragma: no cover - compiled
-    """:func:`control_tick` with ``nb`` boxes: ``boxes`` (nb, B_LEN) their state estimates, ``rows``
-    (nb + 1, width) the box rows (pose and twist written here) then the table; the modulation
-    (or CBF) sees all nb + 1 obstacles (the K > 2 weights of Algorithm 1); ``out[O_GBOX]`` is the
-    smallest Γ of the boxes."""
+    """:func:`control_tick` with ``nb`` boxes, ``buffers`` a plain ``tuple`` of :class:`TickBuffers`:
+    the modulation (or CBF) sees all nb + 1 obstacles (the K > 2 weights of Algorithm 1);
+    ``out[O_AT.gamma_box]`` is the smallest Γ of the boxes."""
+    _tick(x, J, q, TickBuffers(*buffers))
+
+
+@numba.njit(cache=True)
+def _tick(x: np.ndarray, J: np.ndarray, q: np.ndarray, b: TickBuffers) -> None:  # pragma: no cover
+    """The tick of :func:`boxes_tick` on the buffers ``b``."""
+    P, rows, out = b.P, b.rows, b.out
     f = np.empty(3)
-    _ds_velocity(x, S, P, f, out)
-    mode = int(P[P_MODE])
-    nb = boxes.shape[0]
-    K = nb + 1 if P[P_TABLE_ON] != 0.0 else nb
+    _ds_velocity(x, b.S, P, f, out)
+    mode = int(P[P_AT.mode])
+    nb = b.boxes.shape[0]
+    K = nb + 1 if P[P_AT.table_on] != 0.0 else nb
     n = np.empty(3)
     v = np.empty(3)
     gbox = np.inf
-    for b in range(nb):
-        box = boxes[b]
-        _fill_box_row(box, P, mode != _QUASI_STATIC, rows, b)
-        if P[P_SPEED_GAIN] > 0.0:  # speed-dependent margin: a faster box gets a larger envelope
-            gain = 1.0 + P[P_SPEED_GAIN] * math.sqrt(box[7] * box[7] + box[8] * box[8] + box[9] * box[9])
+    for i_box in range(nb):
+        box = b.boxes[i_box]
+        _fill_box_row(box, P, mode != _QUASI_STATIC, rows, i_box)
+        if P[P_AT.speed_gain] > 0.0:  # speed-dependent margin: a faster box gets a larger envelope
+            gain = 1.0 + P[P_AT.speed_gain] * math.sqrt(box[7] * box[7] + box[8] * box[8] + box[9] * box[9])
             for i in range(3):
-                rows[b, ROW.scale + i] = P[P_BOX_SCALE + i] * gain
-        gb = _row_gamma(x, rows[b], n, v)
+                rows[i_box, ROW.scale + i] = P[P_AT.box_scale + i] * gain
+        gb = _row_gamma(x, rows[i_box], n, v)
         if gb < gbox:
             gbox = gb
-    out[O_GBOX] = gbox
-    out[O_GTAB] = _row_gamma(x, rows[nb], n, v) if K > nb else np.inf
-    xd = out[O_XDOT : O_XDOT + 3]
+    out[O_AT.gamma_box] = gbox
+    out[O_AT.gamma_table] = _row_gamma(x, rows[nb], n, v) if K > nb else np.inf
+    xd = out[O_AT.xdot : O_AT.xdot + 3]
     if mode == _NONE:
         for i in range(3):
             xd[i] = f[i]
@@ -450,86 +480,62 @@ def boxes_tick(
         _avoid(mode, rows[:K], x, f, P, xd)
     _dls_ik(J, xd, q, P, out)
     _scale_to_limits(P, out)
-    if mode != _NONE and Xc.shape[0] > 0:
-        _extra_points(J, xd, q, P, rows, mode, Xc, Jc, out)
+    if mode != _NONE and b.Xc.shape[0] > 0:
+        _extra_points(J, xd, q, P, rows, mode, b.Xc, b.Jc, out)
 
 
 @numba.njit(cache=True)
 def arm_tick(
-    x: np.ndarray,
-    J: np.ndarray,
-    q: np.ndarray,
-    boxes: np.ndarray,
-    S: np.ndarray,
-    P: np.ndarray,
-    rows: np.ndarray,
-    out: np.ndarray,
-    Xc: np.ndarray,
-    Jc: np.ndarray,
-    xanchor: np.ndarray,
-    xaxis: np.ndarray,
-    jnt: np.ndarray,
-    xpos: np.ndarray,
-    xmat: np.ndarray,
-    spheres: np.ndarray,
-    links: np.ndarray,
-    arm_rows: np.ndarray,
-    WP: np.ndarray,
-    info: np.ndarray,
-    link_gamma: np.ndarray,
-    ws: np.ndarray,
-    iws: np.ndarray,
+    x: np.ndarray, J: np.ndarray, q: np.ndarray, buffers: tuple[np.ndarray, ...], arm: tuple[np.ndarray, ...]
 ) -> None:  # pragma: no cover - compiled
-    """One control tick with whole-arm protection (:mod:`pipeline.sim.wholearm`).
+    """One control tick with whole-arm protection (:mod:`pipeline.sim.wholearm`); ``buffers`` and
+    ``arm`` plain tuples of :class:`TickBuffers` and :class:`ArmArrays`.
 
-    :func:`boxes_tick` (``boxes`` (nb, B_LEN), ``rows`` (nb + 1, width)) gives the flange's desired velocity ẋ_d (the paper's modulation, the CBF
-    filter, or f itself for ``NONE``) in ``out[O_XDOT]`` and the demand ratio of its DLS solution
-    in ``out[O_RATIO]``; then one QP over q̇ (:func:`pipeline.sim.wholearm.wholearm_qdot`) tracks
+    :func:`boxes_tick` gives the flange's desired velocity ẋ_d (the paper's modulation, the CBF
+    filter, or f itself for ``NONE``) in ``out[O_AT.xdot]`` and the demand ratio of its DLS solution
+    in ``out[O_AT.ratio]``; then one QP over q̇ (:func:`pipeline.sim.wholearm.wholearm_qdot`) tracks
     ẋ_d with the posture ``k_null (q_rest − q)`` in the null space, subject to a Γ-barrier row per
-    moving link per obstacle of ``arm_rows`` (nb + 1, width): rows 0..nb−1 get the box rows of this tick (the
+    moving link per obstacle of the arm's rows: rows 0..nb−1 get the box rows of this tick (the
     same pose, twist and speed margin the flange's modulation used; zero twist when quasi-static),
-    the other rows are static (the table, Γ centred on its top); ``NONE`` uses no rows. Joint
-    speed and position limits are the QP's bounds (``WP``: :func:`~pipeline.sim.wholearm.pack_wholearm`;
-    for the ablation ``qp_limits = false`` the caller packs speed bounds far above the limits and
-    the whole q̇ is scaled afterwards). The QP's q̇ replaces ``out[O_QDOT]``.
-    ``xanchor`` … ``xmat``: MuJoCo's ``data`` arrays after ``mj_step1``; ``jnt`` (7,) joint ids;
-    ``spheres`` / ``links``: :class:`~pipeline.sim.wholearm.ArmSpheres`; ``info`` (WI_LEN + 1,):
-    the QP's info, last entry 1 when the whole-vector scaling is applied after the QP;
-    ``link_gamma`` (K, L) each link's smallest inflated Γ per obstacle; ``ws`` / ``iws`` scratch
-    (:func:`~pipeline.sim.wholearm.wholearm_workspace`).
+    the other rows are static; ``NONE`` uses no rows. Joint speed and position limits are the QP's
+    bounds (for the ablation ``qp_limits = false`` the caller packs speed bounds far above the
+    limits and the whole q̇ is scaled afterwards). The QP's q̇ replaces ``out[O_AT.qdot]``.
     """
-    boxes_tick(x, J, q, boxes, S, P, rows, out, Xc, Jc)
-    mode = int(P[P_MODE])
-    n_rows = 0 if mode == _NONE else arm_rows.shape[0]
+    b = TickBuffers(*buffers)
+    a = ArmArrays(*arm)
+    _tick(x, J, q, b)
+    P, rows, out = b.P, b.rows, b.out
+    mode = int(P[P_AT.mode])
+    n_rows = 0 if mode == _NONE else a.rows.shape[0]
     if n_rows > 0:
-        for b in range(boxes.shape[0]):
+        for i_box in range(b.boxes.shape[0]):
             for j in range(rows.shape[1]):
-                arm_rows[b, j] = rows[b, j]
+                a.rows[i_box, j] = rows[i_box, j]
     qpost = _posture(P, q)
     qd = np.empty(7)
     wholearm_qdot(
         q,
         qpost,
-        out[O_XDOT : O_XDOT + 3],
+        out[O_AT.xdot : O_AT.xdot + 3],
         J,
-        xanchor,
-        xaxis,
-        jnt,
-        xpos,
-        xmat,
-        spheres,
-        links,
-        arm_rows[:n_rows],
-        WP,
+        a.xanchor,
+        a.xaxis,
+        a.jnt,
+        a.xpos,
+        a.xmat,
+        a.spheres,
+        a.links,
+        a.rows[:n_rows],
+        a.params,
         qd,
-        info,
-        link_gamma[:n_rows],
-        ws,
-        iws,
+        a.info,
+        a.link_gamma[:n_rows],
+        a.ws,
+        a.iws,
     )
     for k in range(7):
-        out[O_QDOT + k] = qd[k]
-    if info[info.shape[0] - 1] != 0.0:  # the ablation: whole-vector scaling instead of QP bounds
-        ratio = out[O_RATIO]
+        out[O_AT.qdot + k] = qd[k]
+    if a.info[a.info.shape[0] - 1] != 0.0:  # the ablation: whole-vector scaling instead of QP bounds
+        ratio = out[O_AT.ratio]
         _scale_to_limits(P, out)
-        out[O_RATIO] = ratio
+        out[O_AT.ratio] = ratio
