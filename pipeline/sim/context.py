@@ -307,25 +307,23 @@ def _control_points(ctx: TrialContext, scene: Scene) -> np.ndarray:
     return np.asarray(points, dtype=np.int64)
 
 
+def _obstacle(eta: Any, half_axes: Any, powers: Any, center: Any, cfg: DodgeConfig) -> ObstacleParams:
+    """An obstacle of the tick: scale ``eta`` (a number or per axis) times ``half_axes`` [m], the
+    ``powers`` as floats, ``center`` [m], and the avoidance's ρ and σ."""
+    scale = np.asarray(eta) * np.asarray(half_axes)
+    av = cfg.avoidance
+    return ObstacleParams(tuple(scale.tolist()), tuple(float(v) for v in powers), center, av.rho, av.sigma)  # type: ignore[arg-type]
+
+
 def _control_params(
     mode: AvoidanceMode, cfg: DodgeConfig, env: BoxEnvelope, q_home: np.ndarray
 ) -> ControlParams:
     av = cfg.avoidance
     return ControlParams(
         mode=mode,
-        box=ObstacleParams(
-            tuple((np.asarray(av.eta) * np.asarray(env.half_axes)).tolist()),  # type: ignore[arg-type]
-            env.powers,
-            env.offset,
-            av.rho,
-            av.sigma,
-        ),
-        table=ObstacleParams(
-            tuple((av.table_eta * np.asarray(av.table_half_axes)).tolist()),  # type: ignore[arg-type]
-            tuple(float(v) for v in av.table_powers),  # type: ignore[arg-type]
-            (0.0, 0.0, av.table_clearance),
-            av.rho,
-            av.sigma,
+        box=_obstacle(av.eta, env.half_axes, env.powers, env.offset, cfg),
+        table=_obstacle(
+            av.table_eta, av.table_half_axes, av.table_powers, (0.0, 0.0, av.table_clearance), cfg
         ),
         tail_effect=av.tail_effect,
         ik_damping=cfg.control.ik_damping,

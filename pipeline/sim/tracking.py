@@ -284,6 +284,22 @@ def _joseph(
 
 
 @numba.njit(cache=True, inline="always")
+def _rotate_rows(
+    G: tuple[tuple[float, float, float], ...], src: np.ndarray, dst: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """``dst = src`` (12, 12) with the rows 6..8 (the orientation error) replaced by ``G`` (3×3)
+    times them."""
+    for c in range(12):
+        for i in range(12):
+            dst[i, c] = src[i, c]
+        for i in range(3):
+            s = 0.0
+            for k in range(3):
+                s += G[i][k] * src[6 + k, c]
+            dst[6 + i, c] = s
+
+
+@numba.njit(cache=True, inline="always")
 def _inject_and_reset(
     x: np.ndarray, P: np.ndarray, dx: np.ndarray, Pw: np.ndarray, W: np.ndarray
 ) -> None:  # pragma: no cover - compiled
@@ -299,22 +315,8 @@ def _inject_and_reset(
     x[6], x[7], x[8], x[9] = qw_ * n, qx * n, qy * n, qz * n
     hx, hy, hz = 0.5 * dx[6], 0.5 * dx[7], 0.5 * dx[8]
     G = ((1.0, -hz, hy), (hz, 1.0, -hx), (-hy, hx, 1.0))
-    for c in range(12):
-        for i in range(12):
-            W[i, c] = Pw[i, c]
-        for i in range(3):
-            s = 0.0
-            for k in range(3):
-                s += G[i][k] * Pw[6 + k, c]
-            W[6 + i, c] = s
-    for r_ in range(12):
-        for i in range(12):
-            P[r_, i] = W[r_, i]
-        for i in range(3):
-            s = 0.0
-            for k in range(3):
-                s += W[r_, 6 + k] * G[i][k]
-            P[r_, 6 + i] = s
+    _rotate_rows(G, Pw, W)  # W = G Pw
+    _rotate_rows(G, W.T, P.T)  # P = W Gᵀ, i.e. Pᵀ = G Wᵀ
 
 
 @numba.njit(cache=True)

@@ -659,45 +659,6 @@ def _task_report(
     return math.sqrt(err), sat
 
 
-@njit(cache=True, inline="always")
-def _check_shapes(
-    q: np.ndarray,
-    qdot_post: np.ndarray,
-    J_ee: np.ndarray,
-    jnt: np.ndarray,
-    spheres: np.ndarray,
-    links: np.ndarray,
-    rows: np.ndarray,
-    P: np.ndarray,
-    qdot: np.ndarray,
-    info: np.ndarray,
-    link_gamma: np.ndarray,
-    ws: np.ndarray,
-    iws: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Raise ValueError unless the arrays of :func:`wholearm_qdot` fit together."""
-    n = q.shape[0]
-    S = spheres.shape[0]
-    K = rows.shape[0]
-    L = links.shape[0]
-    m_max = K * L
-    if (
-        ws.shape[0] < _ws_len(S, K, L, n)
-        or iws.shape[0] < _qp_iws_size(n, m_max)
-        or link_gamma.shape[0] != K
-        or link_gamma.shape[1] != L
-        or qdot.shape[0] != n
-        or qdot_post.shape[0] != n
-        or J_ee.shape[1] != n
-        or jnt.shape[0] != n
-        or P.shape[0] != W_ARR + 3 * n
-        or info.shape[0] < WI_LEN
-    ):
-        raise ValueError(
-            "wholearm_qdot: array shapes do not match (see wholearm_workspace and the docstring)"
-        )
-
-
 @njit(cache=True)
 def wholearm_qdot(
     q: np.ndarray,
@@ -738,7 +699,21 @@ def wholearm_qdot(
     K = rows.shape[0]
     L = links.shape[0]
     m_max = K * L
-    _check_shapes(q, qdot_post, J_ee, jnt, spheres, links, rows, P, qdot, info, link_gamma, ws, iws)
+    if (
+        ws.shape[0] < _ws_len(S, K, L, n)
+        or iws.shape[0] < _qp_iws_size(n, m_max)
+        or link_gamma.shape[0] != K
+        or link_gamma.shape[1] != L
+        or qdot.shape[0] != n
+        or qdot_post.shape[0] != n
+        or J_ee.shape[1] != n
+        or jnt.shape[0] != n
+        or P.shape[0] != W_ARR + 3 * n
+        or info.shape[0] < WI_LEN
+    ):
+        raise ValueError(
+            "wholearm_qdot: array shapes do not match (see wholearm_workspace and the docstring)"
+        )
     # ---- ws layout (_ws_len)
     o = 0
     X = ws[o : o + 3 * S].reshape((S, 3))
