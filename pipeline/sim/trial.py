@@ -224,7 +224,7 @@ class _Trial:
         self.whole_arm = prep.whole_arm
         if self.whole_arm:
             arm = prep.arm_arrays(self.d)
-            self.arm_info = arm.info
+            self.arm_info, self.link_gamma = arm.info, arm.link_gamma
             self.arm = tuple(arm)
         self.relaxed_ticks = 0
         self.hit = np.zeros(m.ngeom, dtype=bool)
