@@ -20,7 +20,7 @@ from pipeline.seds.dynamics import build_regressor, learn_lyapunov, pqlf_objecti
 from pipeline.seds.fit import fit_seds
 from pipeline.seds.gating import fit_gating, responsibilities
 from pipeline.seds.model import load_model
-from pipeline.seds.refine import Layout, Objective, refine
+from pipeline.seds.refine import Layout, Mixture, Objective, refine
 
 REPO = Path(__file__).resolve().parents[1]
 FAST = SedsConfig(gating=GatingConfig(n_components=3), refine=RefineConfig(max_iter=40))
@@ -152,12 +152,12 @@ def test_refine_keeps_certificate_and_lowers_cost():
     H = responsibilities(X, gate.priors, gate.means, gate.covariances)
     P = np.array([[1.5, 0.3], [0.3, 0.5]])
     A = solve_A(build_regressor(X, V, H), P, eps=0.1)
-    r = refine(X, V, gate.priors, gate.means, gate.covariances, A, P, 0.1, max_iter=30)
+    r = refine(X, V, Mixture(gate.priors, gate.means, gate.covariances, A, P), 0.1, max_iter=30)
     assert r.cost_after <= r.cost_before
-    PA = r.P @ r.A
+    PA = r.mixture.P @ r.mixture.A
     assert np.linalg.eigvalsh(PA + np.transpose(PA, (0, 2, 1))).max() <= -0.1 + 1e-9
-    np.testing.assert_allclose(r.priors.sum(), 1.0)
-    assert np.all(np.linalg.eigvalsh(r.covariances) > 0)
+    np.testing.assert_allclose(r.mixture.priors.sum(), 1.0)
+    assert np.all(np.linalg.eigvalsh(r.mixture.covariances) > 0)
 
 
 def test_convergence_check_refuses_slow_model():

@@ -140,7 +140,7 @@ def _fit_seds(
     # cvxpy, scikit-learn and numba load slowly: only once the input is known to be good.
     from pipeline.seds.dynamics import learn_lyapunov
     from pipeline.seds.gating import fit_gating
-    from pipeline.seds.refine import refine
+    from pipeline.seds.refine import Mixture, refine
 
     if cfg.gating.max_iter > 0:
         import sklearn.mixture  # noqa: F401  (timed here, not inside the gating step)
@@ -177,11 +177,7 @@ def _fit_seds(
         r = refine(
             X,
             v,
-            priors,
-            means,
-            covs,
-            A,
-            P,
+            Mixture(priors, means, covs, A, P),
             dyn.eps,
             max_iter=rc.max_iter,
             cosine_weight=rc.cosine_weight,
@@ -196,7 +192,7 @@ def _fit_seds(
             hinge_weight=cfg.offdemo.hinge_weight if ref.bounds is not None else 0.0,
             min_rate=rates,
         )
-        priors, means, covs, A, P = r.priors, r.means, r.covariances, r.A, r.P
+        priors, means, covs, A, P = r.mixture
         refine_cost = (r.cost_before, r.cost_after)
     step(4, "refine")
     b = -np.einsum("kij,j->ki", A, xstar)

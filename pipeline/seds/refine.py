@@ -21,6 +21,7 @@ the tests).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -353,30 +354,36 @@ def _kernel(
     return loss, g_alpha, g_mu, dL, dB, dPinv
 
 
-@dataclass(frozen=True)
-class Refined:
+class Mixture(NamedTuple):
+    """A SEDS model's parameters (shifted frame): ``priors`` (K,), ``means`` (K, d),
+    ``covariances`` (K, d, d), ``A`` (K, d, d) [1/s] and the Lyapunov matrix ``P`` (d, d)."""
+
     priors: np.ndarray
     means: np.ndarray
     covariances: np.ndarray
     A: np.ndarray
     P: np.ndarray
+
+
+@dataclass(frozen=True)
+class Refined:
+    """What :func:`refine` returns: the refined ``mixture`` and the cost before/after."""
+
+    mixture: Mixture
     cost_before: float
     cost_after: float
     iterations: int
 
 
 def pack(
-    priors: np.ndarray,
-    means: np.ndarray,
-    covs: np.ndarray,
-    A: np.ndarray,
-    P: np.ndarray,
+    mix: Mixture,
     eps: float,
     lay: Layout,
     p_min_eig: float = P_MIN_EIG,
     rate: float | np.ndarray = 0.0,
 ) -> np.ndarray:
     """Parameter vector of a (scaled) model whose ``A_k`` satisfy the eps-constraint for ``P``."""
+    priors, means, covs, A, P = mix
     _K, d = lay.K, lay.d
     th = np.zeros(lay.size)
     s = lay.slices
@@ -406,11 +413,7 @@ def pack(
 def refine(
     X: np.ndarray,
     V: np.ndarray,
-    priors: np.ndarray,
-    means: np.ndarray,
-    covs: np.ndarray,
-    A: np.ndarray,
-    P: np.ndarray,
+    mix: Mixture,
     eps: float,
     *,
     max_iter: int = 300,
@@ -428,7 +431,7 @@ def refine(
 ) -> Refined:
     """Refine a fitted model on shifted positions ``X`` and velocities ``V`` (N, d) [units].
 
-    ``A`` (K, d, d) must satisfy ``A_k^T P + P A_k <= -eps I - r_k P`` (``min_rate``: ``r``, a
+    ``mix.A`` (K, d, d) must satisfy ``A_k^T P + P A_k <= -eps I - r_k P`` (``min_rate``: ``r``, a
     number or one per component); so does the result, for its own ``P``. ``X_off``, ``V_off`` (M, d): off-demo positions and target velocities whose
     mean squared error enters the cost with weight ``off_weight`` (relative to the demos' mean).
     ``frozen_component``: index of a component whose parameters stay fixed (the background).
@@ -437,6 +440,7 @@ def refine(
     within their bounds.
     Returns the refined parameters in the input units.
     """
+    priors, means, covs, A, P = mix
     K, d = means.shape
     n = X.shape[0]
     sx = float(np.sqrt(np.mean(np.sum(X**2, axis=1)))) or 1.0
@@ -456,7 +460,7 @@ def refine(
     if refine_P:
         # P must be representable: eig P >= p_min_eig (P-QLF guarantees it; P = I too)
         p_min_eig = min(p_min_eig, 0.999 * float(np.linalg.eigvalsh(P).min()))
-    th0 = pack(priors, means / sx, covs / sx**2, A * sx / sv, P, eps_s, lay, p_min_eig, rate_s)
+    th0 = pack(Mixture(priors, means / sx, covs / sx**2, A * sx / sv, P), eps_s, lay, p_min_eig, rate_s)
     frozen = None if frozen_component is None else lay.component_indices(frozen_component)
     obj = Objective(
         Xs,
@@ -487,11 +491,7 @@ def refine(
     Pn = p["P"]
     A_new = np.linalg.solve(Pn[None], p["B"]) * sv / sx
     return Refined(
-        pri,
-        p["mu"] * sx,
-        0.5 * (cov + np.transpose(cov, (0, 2, 1))),
-        A_new,
-        Pn,
+        Mixture(pri, p["mu"] * sx, 0.5 * (cov + np.transpose(cov, (0, 2, 1))), A_new, Pn),
         c0,
         float(min(res.fun, c0)),
         int(res.nit),
