@@ -140,7 +140,7 @@ def _fit_seds(
     # cvxpy, scikit-learn and numba load slowly: only once the input is known to be good.
     from pipeline.seds.dynamics import learn_lyapunov
     from pipeline.seds.gating import fit_gating
-    from pipeline.seds.refine import Mixture, refine
+    from pipeline.seds.refine import Mixture, OffDemoTerms, refine
 
     if cfg.gating.max_iter > 0:
         import sklearn.mixture  # noqa: F401  (timed here, not inside the gating step)
@@ -184,12 +184,16 @@ def _fit_seds(
             prior_weight=rc.prior_weight,
             refine_P=rc.refine_P and dyn.lyapunov == "learned",
             p_min_eig=dyn.p_min_eig,
-            X_off=None if off is None else off[0],
-            V_off=None if off is None else off[1],
-            off_weight=cfg.offdemo.weight,
+            offdemo=None
+            if off is None
+            else OffDemoTerms(
+                off[0],
+                off[1],
+                cfg.offdemo.weight,
+                ref.bounds,
+                cfg.offdemo.hinge_weight if ref.bounds is not None else 0.0,
+            ),
             frozen_component=bg,
-            speed_bound=ref.bounds,
-            hinge_weight=cfg.offdemo.hinge_weight if ref.bounds is not None else 0.0,
             min_rate=rates,
         )
         priors, means, covs, A, P = r.mixture

@@ -365,6 +365,19 @@ class Mixture(NamedTuple):
     P: np.ndarray
 
 
+class OffDemoTerms(NamedTuple):
+    """The refinement's off-demo terms: positions ``X`` and target velocities ``V`` (M, d) whose
+    mean squared error enters the cost with ``weight`` (relative to the demos' mean); with
+    ``speed_bound`` (M,) [units/s] and ``hinge_weight > 0`` also the penalty
+    ``hinge_weight mean_j (|f(X_j)| / speed_bound_j - 1)_+^2`` that keeps their speeds within bounds."""
+
+    X: np.ndarray
+    V: np.ndarray
+    weight: float = 0.0
+    speed_bound: np.ndarray | None = None
+    hinge_weight: float = 0.0
+
+
 @dataclass(frozen=True)
 class Refined:
     """What :func:`refine` returns: the refined ``mixture`` and the cost before/after."""
@@ -421,24 +434,16 @@ def refine(
     prior_weight: float = 1e-3,
     refine_P: bool = True,
     p_min_eig: float = P_MIN_EIG,
-    X_off: np.ndarray | None = None,
-    V_off: np.ndarray | None = None,
-    off_weight: float = 0.0,
+    offdemo: OffDemoTerms | None = None,
     frozen_component: int | None = None,
-    speed_bound: np.ndarray | None = None,
-    hinge_weight: float = 0.0,
     min_rate: float | np.ndarray = 0.0,
 ) -> Refined:
     """Refine a fitted model on shifted positions ``X`` and velocities ``V`` (N, d) [units].
 
     ``mix.A`` (K, d, d) must satisfy ``A_k^T P + P A_k <= -eps I - r_k P`` (``min_rate``: ``r``, a
-    number or one per component); so does the result, for its own ``P``. ``X_off``, ``V_off`` (M, d): off-demo positions and target velocities whose
-    mean squared error enters the cost with weight ``off_weight`` (relative to the demos' mean).
-    ``frozen_component``: index of a component whose parameters stay fixed (the background).
-    ``speed_bound`` (M,) [units/s] with ``hinge_weight > 0``: the penalty
-    ``hinge_weight mean_j (|f(X_off_j)| / speed_bound_j - 1)_+^2`` keeps the off-demo speeds
-    within their bounds.
-    Returns the refined parameters in the input units.
+    number or one per component); so does the result, for its own ``P``. ``offdemo``: the
+    off-demo terms of the cost (:class:`OffDemoTerms`). ``frozen_component``: index of a component
+    whose parameters stay fixed (the background). Returns the refined parameters in the input units.
     """
     priors, means, covs, A, P = mix
     K, d = means.shape
@@ -446,13 +451,14 @@ def refine(
     sx = float(np.sqrt(np.mean(np.sum(X**2, axis=1)))) or 1.0
     sv = float(np.sqrt(np.mean(np.sum(V**2, axis=1)))) or 1.0
     weights = bounds = hinge = None
-    if X_off is not None and V_off is not None and len(X_off) and (off_weight > 0 or hinge_weight > 0):
-        m = len(X_off)
-        weights = np.concatenate([np.full(n, 1.0 / n), np.full(m, off_weight / m)])
-        if speed_bound is not None and hinge_weight > 0:
-            bounds = np.concatenate([np.ones(n), np.asarray(speed_bound, float) / sv])
-            hinge = np.concatenate([np.zeros(n), np.full(m, hinge_weight / m)])
-        X, V = np.vstack([X, X_off]), np.vstack([V, V_off])
+    od = offdemo
+    if od is not None and len(od.X) and (od.weight > 0 or od.hinge_weight > 0):
+        m = len(od.X)
+        weights = np.concatenate([np.full(n, 1.0 / n), np.full(m, od.weight / m)])
+        if od.speed_bound is not None and od.hinge_weight > 0:
+            bounds = np.concatenate([np.ones(n), np.asarray(od.speed_bound, float) / sv])
+            hinge = np.concatenate([np.zeros(n), np.full(m, od.hinge_weight / m)])
+        X, V = np.vstack([X, od.X]), np.vstack([V, od.V])
     Xs, Vs = X / sx, V / sv
     eps_s = eps * sx / sv
     rate_s = np.asarray(min_rate, float) * sx / sv
