@@ -32,9 +32,12 @@ from pipeline.errors import DataError, FitError, SchemaError
 from pipeline.packed import PackedLayout
 
 #: Fields every ``seds/1`` model JSON must carry.
-REQUIRED_FIELDS: tuple[str, ...] = (
-    "schema", "dim", "attractor", "priors", "means", "covariances", "A", "b", "lyapunov_P", "units",
-)  # fmt: skip
+#: The array fields of ``seds/1``: JSON name -> :class:`SedsModel` attribute.
+ARRAY_FIELDS: dict[str, str] = {
+    "attractor": "attractor", "priors": "priors", "means": "means", "covariances": "covariances",
+    "A": "A", "b": "b", "lyapunov_P": "P",
+}  # fmt: skip
+REQUIRED_FIELDS: tuple[str, ...] = ("schema", "dim", *ARRAY_FIELDS, "units")
 
 
 def packed_layout(d: int) -> PackedLayout:
@@ -256,19 +259,9 @@ class SedsModel:
         """The ``seds/1`` JSON object (header fields + parameters); see ``docs/seds.md``."""
         obj = make_header("seds", params=params, inputs=inputs)
         cert = self.certificate()
-        obj.update(
-            dim=self.dim,
-            n_components=self.n_components,
-            units=self.units,
-            attractor=self.attractor,
-            priors=self.priors,
-            means=self.means,
-            covariances=self.covariances,
-            A=self.A,
-            b=self.b,
-            lyapunov_P=self.P,
-            certificate={"max_eig_sym_PA": cert.max_eig, "f_at_attractor": cert.f_at_attractor},
-        )
+        obj.update(dim=self.dim, n_components=self.n_components, units=self.units)
+        obj.update({name: getattr(self, attr) for name, attr in ARRAY_FIELDS.items()})
+        obj["certificate"] = {"max_eig_sym_PA": cert.max_eig, "f_at_attractor": cert.f_at_attractor}
         if self.demo_starts is not None:
             obj["demo_starts"] = self.demo_starts
         for k, v in self.info.items():
@@ -295,7 +288,7 @@ class SedsModel:
                 f"{where}: missing field {missing[0]!r} (seds/1 needs {', '.join(REQUIRED_FIELDS)})"
             )
         arrays: dict[str, np.ndarray] = {}
-        for name in ("attractor", "priors", "means", "covariances", "A", "b", "lyapunov_P"):
+        for name in ARRAY_FIELDS:
             try:
                 arrays[name] = np.asarray(obj[name], dtype=float)
             except (TypeError, ValueError):
