@@ -67,12 +67,6 @@ def test_lasa_shape_with_defaults_certified_and_converges():
     assert np.all(np.linalg.norm(traj[-1] - model.attractor, axis=1) < 1e-3)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known regression of the off-demo fit (issue 13): the SDP with the hard off-demo speed bound "
-    "(Clarabel's absolute tolerances) breaks exact unit invariance by 0.15-0.45 % of the fastest speed; "
-    "the fix is to normalise units inside the fit",
-)
 def test_fit_is_unit_invariant():
     """Demos in mm give the same model as in m (relative settings): f_mm(1000 x) = 1000 f_m(x)."""
     d_m = spiral_demos(n_demos=2, d=2, n=150, seed=3, attractor=np.array([0.2, -0.1]))

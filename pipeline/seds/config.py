@@ -93,7 +93,8 @@ class OffDemoConfig:
     """How the field behaves away from the demonstrations (docs/seds.md, "Off the demonstrations").
 
     Reference DS ``A_0 (x - x*) = -alpha (x - x*)``: ``alpha`` the least-squares fit of the demos'
-    velocities (at least 1 / median demo duration).
+    velocities, at least ``pace`` / (median demo duration) (``pace`` 2: the reference closes 86 % of
+    its distance to the target in one demo duration).
 
     ``background`` > 0 adds a component ``N(mean of the data, (background x extent)^2 I)`` whose
     dynamics are ``A_0`` and stay fixed in the refinement; its prior is set so that it outweighs
@@ -118,6 +119,7 @@ class OffDemoConfig:
     background_reach: float = bounded(0.2, gt=0)
     speed_bound: float = bounded(1.0, ge=0, note="(0: no hard bound)")
     hinge_weight: float = bounded(30.0, ge=0)
+    pace: float = bounded(2.0, gt=0)
 
     def __post_init__(self) -> None:
         check_bounds(self, "offdemo")

@@ -309,7 +309,7 @@ def offdemo_setup(
     T_med = float(np.median(durations))
     if not np.isfinite(T_med) or T_med <= 0:
         T_med = 1.0
-    rate = radial_rate(X, v, P, cfg.dynamics.eps, T_med, min_rate)
+    rate = radial_rate(X, v, P, cfg.dynamics.eps, T_med / od.pace, min_rate)
     A0 = -rate * np.eye(d)
     priors, means, covs = gate.priors, gate.means, gate.covariances
     bg = None

@@ -74,7 +74,7 @@ def band_points(
         r = rng.uniform(lo, hi, m)[:, None]
         cand = base + r * unit_directions(rng, m, x.shape[1])
         dist, _ = tree.query(cand)
-        good = cand[dist >= lo]
+        good = cand[dist >= lo * (1.0 - 1e-9)]  # the band edge is inclusive up to rounding, so units do not matter
         out.append(good[: n - have])
         have += len(out[-1])
         if have >= n:
@@ -264,9 +264,9 @@ def radial_rate(
     X: np.ndarray, V: np.ndarray, P: np.ndarray, eps: float, duration: float, min_rate: float = 0.0
 ) -> float:
     """Rate ``alpha`` [1/s] of the reference DS ``-alpha (x - x*)``: the least-squares fit of the
-    demos' velocities ``V`` by ``-alpha X`` (shifted positions), at least ``1 / duration`` (the
-    median demo duration [s]: the reference gets within 1 % of its start distance in 4.6
-    durations) and at least ``min_rate / 2 + eps / lambda_min(P)`` (so that ``-alpha I``
+    demos' velocities ``V`` by ``-alpha X`` (shifted positions), at least ``1 / duration`` (the fit
+    passes the median demo duration [s] over ``offdemo.pace``: with pace 2 the reference closes
+    86 % of its start distance in one demo duration) and at least ``min_rate / 2 + eps / lambda_min(P)`` (so that ``-alpha I``
     satisfies the certificate ``A^T P + P A <= -eps I - min_rate P`` with room to spare)."""
     alpha = -float(np.sum(X * V)) / max(float(np.sum(X * X)), 1e-300)
     floor = min_rate / 2 + eps / float(np.linalg.eigvalsh(P).min())
