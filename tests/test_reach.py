@@ -131,6 +131,7 @@ def test_sample_reach_starts_timing_and_determinism(model):
         off = np.min(np.linalg.norm(S - np.asarray(s.start), axis=1))
         assert off <= cfg.reach.start_offset + 1e-12
         assert 0 <= s.launch_time < s.duration < s.max_duration
+        assert s.max_duration >= s.duration + cfg.reach.dodge_time - 1e-9  # time to come back after the dodge
         assert lo_speed <= s.box_speed <= cfg.scenario.speed[1]
         # the box, launched at launch_time, is at the aim at the meeting time (= duration)
         tau = box_travel_time(s.launch_distance, s.box_speed, cfg.box.friction * GRAVITY)

@@ -125,6 +125,33 @@ def test_far_field_tends_to_the_background_linear_ds():
     assert np.linalg.cond(model.A[bg]) < 10
 
 
+def test_pace_sets_the_reference_rate_and_the_way_back():
+    """``offdemo.pace``: the reference DS's rate is at least pace / (median demo duration), and a
+    faster pace brings points pushed off the demos back to the target sooner (the reach task's
+    return after a dodge)."""
+    import dataclasses
+
+    demos = random_reach_demos(n_demos=3, d=3, seed=4, duration=3.0)
+    T_med = float(np.median([t[-1] - t[0] for t, _, _ in demos.split()]))
+    extent = float(np.linalg.norm(np.ptp(demos.x, axis=0)))
+    rng = np.random.default_rng(2)
+    u = rng.standard_normal((64, 3))
+    off = demos.attractor + 0.35 * extent * u / np.linalg.norm(u, axis=1, keepdims=True)
+    steps = {}
+    for pace in (1.0, 4.0):
+        cfg = SedsConfig()
+        cfg = dataclasses.replace(cfg, offdemo=dataclasses.replace(cfg.offdemo, pace=pace))
+        model, rep = fit_seds(demos, cfg)
+        assert rep.extra["reference_rate"] >= pace / T_med * (1 - 1e-12)
+        assert np.all(sym_eigs(model) < 0)
+        traj = model.rollout(off, dt=0.01, max_points=4000, tol=1e-6)
+        dist = np.linalg.norm(traj - model.attractor, axis=2)  # (T, M)
+        inside = dist < 0.05 * extent
+        assert inside[-1].all()
+        steps[pace] = np.argmax(inside, axis=0)  # first step within 5 % of the extent
+    assert np.median(steps[4.0]) < 0.75 * np.median(steps[1.0])
+
+
 def test_offdemo_off_reproduces_the_plain_fit():
     """With the off-demo terms and the background off, the fit is the plain SEDS fit: the
     solver sees exactly the demos (same model as a config that never had these options)."""

@@ -98,7 +98,8 @@ class ReachConfig:
     part of the nominal path (fractions of its length); ``meet_height`` [m]: and where the flange
     is at most this high above the box top (the box must be able to hit it); ``tolerance`` [m]:
     reached = the flange within this distance of the target at the end; ``dodge_time`` [s]: the
-    trial's cap is the nominal time to reach plus this; ``rest_clearance`` [m]: the box waiting
+    trial's cap is the nominal time to reach (or the meeting time) plus this or the nominal time
+    to reach, whichever is longer; ``rest_clearance`` [m]: the box waiting
     at its launch point keeps at least this horizontal distance from the path before the
     meeting; ``base_clearance`` [m]: the box's line keeps this far from the robot's base axis;
     ``leave_table``: the box is fast enough to slide off the table's far edge before friction
@@ -111,7 +112,7 @@ class ReachConfig:
     meet_fraction: tuple[float, float] = (1.0 / 3.0, 1.0)
     meet_height: float = bounded(0.02, finite=True, unit="m")
     tolerance: float = bounded(0.02, gt=0, le=0.2, unit="m")
-    dodge_time: float = bounded(6.0, gt=0, le=30, unit="s")
+    dodge_time: float = bounded(10.0, gt=0, le=60, unit="s")
     rest_clearance: float = bounded(0.4, ge=0, unit="m")
     base_clearance: float = bounded(0.35, ge=0, unit="m")
     leave_table: bool = True

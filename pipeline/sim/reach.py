@@ -25,7 +25,8 @@
    (the ``none`` mode) would meet it.
 5. **End and success.** The trial runs at least until the meeting time, then until the box has
    passed or stopped *and* the flange is within ``reach.tolerance`` of the target, at most the
-   nominal time to reach plus ``reach.dodge_time``. Success = no contact of a moving link with
+   nominal time to reach (or the meeting time, if later) plus ``reach.dodge_time`` or the nominal
+   time to reach, whichever is longer. Success = no contact of a moving link with
    the box or the table and the flange within ``reach.tolerance`` of the target at the end; the
    time to reach is when it last entered that ball.
 
@@ -252,7 +253,8 @@ def _box_plan(
         "yaw_deg": float(rng.uniform(0.0, 180.0)),
         "launch_time": float(max(t_meet - tau, 0.0)),
         "duration": float(t_meet),
-        "max_duration": float(max(t_reach, t_meet) + rc.dodge_time),
+        # a dodge may take as long again as the plain reach (slowly taught motions come back slowly)
+        "max_duration": float(max(t_reach, t_meet) + max(rc.dodge_time, t_reach)),
     }
 
 
