@@ -74,7 +74,9 @@ def band_points(
         r = rng.uniform(lo, hi, m)[:, None]
         cand = base + r * unit_directions(rng, m, x.shape[1])
         dist, _ = tree.query(cand)
-        good = cand[dist >= lo * (1.0 - 1e-9)]  # the band edge is inclusive up to rounding, so units do not matter
+        good = cand[
+            dist >= lo * (1.0 - 1e-9)
+        ]  # the band edge is inclusive up to rounding, so units do not matter
         out.append(good[: n - have])
         have += len(out[-1])
         if have >= n:
