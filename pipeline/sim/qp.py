@@ -334,7 +334,12 @@ def _drop_active(
 
 @njit(cache=True)
 def _gi(
-    problem: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    H: np.ndarray,
+    g: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    C: np.ndarray,
+    d: np.ndarray,
     relax: int,
     W: float,
     x: np.ndarray,
@@ -344,8 +349,7 @@ def _gi(
     tol: float,
     maxit: int,
 ) -> tuple[int, int]:  # pragma: no cover - compiled
-    """Goldfarb–Idnani on ``problem`` = (H, g, lb, ub, C, d) of :func:`qp_solve` in n + relax
-    variables (see the module docstring).
+    """Goldfarb–Idnani on the problem in n + relax variables (see the module docstring).
 
     x (n + relax,), lam (2 (n + relax) + m,). Returns (status, iterations). ``ws`` layout
     (:func:`_ws_core`): L, J, R (nv² each, row major) | dvec, z, r, n_p, u (nv + 1 each).
@@ -353,7 +357,6 @@ def _gi(
     The step's directions (dvec = Jᵀ n_p, z = J₂ d₂, r = R⁻¹ d₁) stay inline here on purpose: as
     a helper (inlined or not) they cost ~10 % of a solve (measured).
     """
-    H, g, lb, ub, C, d = problem
     n = H.shape[0]
     m = C.shape[0]
     nv = n + relax
@@ -523,7 +526,7 @@ def qp_solve(
     status = 3
     it = 0
     if ok:
-        status, it = _gi((H, g, lb, ub, C, d), 0, 0.0, x, lam, ws, iws, tol, maxit)
+        status, it = _gi(H, g, lb, ub, C, d, 0, 0.0, x, lam, ws, iws, tol, maxit)
     if status == 1 and relax_weight > 0.0:
         hmax = 1.0
         for i in range(n):
@@ -533,7 +536,7 @@ def qp_solve(
         o = _ws_core(nv)
         xr = ws[o : o + nv]
         lr = ws[o + nv : o + 3 * nv + m]
-        status2, it2 = _gi((H, g, lb, ub, C, d), 1, relax_weight * hmax, xr, lr, ws, iws, tol, maxit)
+        status2, it2 = _gi(H, g, lb, ub, C, d, 1, relax_weight * hmax, xr, lr, ws, iws, tol, maxit)
         it += it2
         if status2 == 0:
             for i in range(n):
