@@ -186,13 +186,7 @@ def _fit_seds(
             p_min_eig=dyn.p_min_eig,
             offdemo=None
             if off is None
-            else OffDemoTerms(
-                off[0],
-                off[1],
-                cfg.offdemo.weight,
-                ref.bounds,
-                cfg.offdemo.hinge_weight if ref.bounds is not None else 0.0,
-            ),
+            else OffDemoTerms(off[0], off[1], cfg.offdemo.weight, ref.bounds, cfg.offdemo.hinge_weight),
             frozen_component=bg,
             min_rate=rates,
         )
@@ -309,7 +303,7 @@ def offdemo_setup(
     T_med = float(np.median(durations))
     if not np.isfinite(T_med) or T_med <= 0:
         T_med = 1.0
-    rate = radial_rate(X, v, P, cfg.dynamics.eps, T_med / od.pace, min_rate)
+    rate = radial_rate(X, v, P, cfg.dynamics.eps, T_med, min_rate, od.pace)
     A0 = -rate * np.eye(d)
     priors, means, covs = gate.priors, gate.means, gate.covariances
     bg = None

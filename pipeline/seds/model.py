@@ -31,12 +31,12 @@ from pipeline.artifacts import check_schema, dumps_json, load_json, make_header,
 from pipeline.errors import DataError, FitError, SchemaError
 from pipeline.packed import PackedLayout
 
-#: Fields every ``seds/1`` model JSON must carry.
 #: The array fields of ``seds/1``: JSON name -> :class:`SedsModel` attribute.
 ARRAY_FIELDS: dict[str, str] = {
     "attractor": "attractor", "priors": "priors", "means": "means", "covariances": "covariances",
     "A": "A", "b": "b", "lyapunov_P": "P",
 }  # fmt: skip
+#: Fields every ``seds/1`` model JSON must carry.
 REQUIRED_FIELDS: tuple[str, ...] = ("schema", "dim", *ARRAY_FIELDS, "units")
 
 

@@ -65,6 +65,7 @@ def band_points(
     """
     rng = np.random.default_rng(seed)
     lo, hi = band[0] * extent, band[1] * extent
+    edge = lo * (1.0 - 1e-9)  # the lower edge is inclusive up to rounding, so units do not matter
     tree = cKDTree(x)
     out: list[np.ndarray] = []
     have = 0
@@ -74,9 +75,7 @@ def band_points(
         r = rng.uniform(lo, hi, m)[:, None]
         cand = base + r * unit_directions(rng, m, x.shape[1])
         dist, _ = tree.query(cand)
-        good = cand[
-            dist >= lo * (1.0 - 1e-9)
-        ]  # the band edge is inclusive up to rounding, so units do not matter
+        good = cand[dist >= edge]
         out.append(good[: n - have])
         have += len(out[-1])
         if have >= n:
@@ -263,16 +262,22 @@ def offdemo_targets(
 
 
 def radial_rate(
-    X: np.ndarray, V: np.ndarray, P: np.ndarray, eps: float, duration: float, min_rate: float = 0.0
+    X: np.ndarray,
+    V: np.ndarray,
+    P: np.ndarray,
+    eps: float,
+    duration: float,
+    min_rate: float = 0.0,
+    pace: float = 1.0,
 ) -> float:
     """Rate ``alpha`` [1/s] of the reference DS ``-alpha (x - x*)``: the least-squares fit of the
-    demos' velocities ``V`` by ``-alpha X`` (shifted positions), at least ``1 / duration`` (the fit
-    passes the median demo duration [s] over ``offdemo.pace``: with pace 2 the reference closes
-    86 % of its start distance in one demo duration) and at least ``min_rate / 2 + eps / lambda_min(P)`` (so that ``-alpha I``
-    satisfies the certificate ``A^T P + P A <= -eps I - min_rate P`` with room to spare)."""
+    demos' velocities ``V`` by ``-alpha X`` (shifted positions), at least ``pace / duration``
+    (``duration``: the median demo duration [s]; with pace 2 the reference closes 86 % of its start
+    distance in one duration) and at least ``min_rate / 2 + eps / lambda_min(P)`` (so that
+    ``-alpha I`` satisfies the certificate ``A^T P + P A <= -eps I - min_rate P`` with room to spare)."""
     alpha = -float(np.sum(X * V)) / max(float(np.sum(X * X)), 1e-300)
     floor = min_rate / 2 + eps / float(np.linalg.eigvalsh(P).min())
-    return max(alpha, 1.0 / duration, floor)
+    return max(alpha, pace / duration, floor)
 
 
 def log_gauss(X: np.ndarray, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
