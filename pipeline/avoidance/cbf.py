@@ -37,11 +37,10 @@ diagnostics) with a :class:`pipeline.avoidance.Scene` or a list of
 
 from __future__ import annotations
 
-import inspect
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple, ParamSpec
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -53,8 +52,6 @@ from pipeline.avoidance.modulation import Scene
 from pipeline.avoidance.obstacle import Obstacle
 from pipeline.config import require
 from pipeline.errors import DataError
-
-_P = ParamSpec("_P")
 
 __all__ = [
     "CBFConfig",
@@ -581,21 +578,20 @@ def cbf_solve(
     return CBFResult(u, _STATUS[st], gam, viol)
 
 
-def _velocity_of(solve: Callable[_P, CBFResult]) -> Callable[_P, np.ndarray]:
-    """``solve`` returning only the filtered velocity ``.u`` (same parameters, typed)."""
-
-    def velocity(*args: _P.args, **kwargs: _P.kwargs) -> np.ndarray:
-        return solve(*args, **kwargs).u
-
-    velocity.__signature__ = inspect.signature(solve).replace(return_annotation="np.ndarray")  # type: ignore[attr-defined]
-    return velocity
-
-
-cbf_filter = _velocity_of(cbf_solve)
-cbf_filter.__name__ = cbf_filter.__qualname__ = "cbf_filter"
-cbf_filter.__doc__ = (
-    "The CBF-filtered velocity (d,) [m/s] for point ``x`` and nominal ``u_nom``; see :func:`cbf_solve`."
-)
+def cbf_filter(
+    x: npt.ArrayLike,
+    u_nom: npt.ArrayLike,
+    obstacles: Sequence[Any] | Scene,
+    alpha: float = 10.0,
+    max_speed: float = math.inf,
+    *,
+    dynamic: bool = True,
+    relaxation_weight: float = 1e6,
+) -> np.ndarray:
+    """The CBF-filtered velocity (d,) [m/s] for point ``x`` and nominal ``u_nom``; see :func:`cbf_solve`."""
+    return cbf_solve(
+        x, u_nom, obstacles, alpha, max_speed, dynamic=dynamic, relaxation_weight=relaxation_weight
+    ).u
 
 
 def cbf_constraints(
