@@ -30,9 +30,9 @@ LAYERS: list[tuple[str, ...]] = [
         "pipeline.packed",
     ),
     ("pipeline.geometry", "pipeline.ingest", "pipeline.seds", "pipeline.avoidance", "pipeline.robots"),
-    ("pipeline.runs",),
-    ("pipeline.sim", "pipeline.report"),
-    ("pipeline.compose",),
+    ("pipeline.runs", "pipeline.controller"),
+    ("pipeline.sim", "pipeline.report", "pipeline.runtime"),
+    ("pipeline.compose", "pipeline.sil"),
     ("pipeline.bench",),
     ("pipeline.cli",),
 ]
@@ -48,6 +48,8 @@ SAME_LAYER: dict[str, set[str]] = {
     "pipeline.seds": {"pipeline.ingest"},  # the fit reads demos
     "pipeline.avoidance": {"pipeline.geometry", "pipeline.seds"},  # shapes; a DS to modulate
     # pipeline.sim and pipeline.report never import each other: pipeline.compose joins them
+    # pipeline.sim and pipeline.runtime (the two hosts of pipeline.controller) never import each other
+    "pipeline.sil": {"pipeline.compose"},
 }
 
 LAYER_OF = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
