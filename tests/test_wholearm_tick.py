@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.sim.campaign import TrialSpec, sample_trials
 from pipeline.sim.commands import load_inputs
-from pipeline.sim.trial import _Trial, prepare, simulate_trial
+from pipeline.sim.trial import Plant, prepare, simulate_trial, trial_controller
 from pipeline.sim.wholearm import WI_SLACK
 
 
@@ -46,21 +46,26 @@ def test_no_link_sphere_enters_the_box_barrier_in_a_feasible_scene(ctx):  # type
         config=dataclasses.replace(ctx.config, sensing=dataclasses.replace(ctx.config.sensing, oracle=True)),
     )
     for heading in (-90.0, 90.0, -70.0):
-        trial = _Trial(_spec(heading_deg=heading), oracle.config, prepare(oracle))
+        spec, prep = _spec(heading_deg=heading), prepare(oracle)
+        plant = Plant(spec, oracle.config, prep)
+        ctrl = trial_controller(spec, oracle.config, prep, plant)
         gmin, slack = [], []
-        control = trial._control
-
-        def spy(t: float, control=control, trial=trial, gmin=gmin, slack=slack) -> None:  # type: ignore[no-untyped-def]
-            control(t)
-            gmin.append(float(trial.link_gamma[0].min()))  # row 0: the box, every link
-            slack.append(float(trial.arm_info[WI_SLACK]))
-
-        trial._control = spy  # type: ignore[method-assign]
-        trial.run()
+        for step in range(plant.max_steps + 1):
+            for fr in plant.begin_step(step):
+                ctrl.tracker_frame(fr)
+            if plant.control_due():
+                plant.apply(ctrl.command(plant.joint_state()))
+                gmin.append(float(ctrl.link_gamma[0].min()))  # row 0: the box, every link
+                slack.append(float(ctrl.arm_info[WI_SLACK]))
+            if plant.record_due():
+                plant.record(ctrl)
+            if plant.finished():
+                break
+            plant.end_step()
         assert max(slack) <= 1e-9
         assert min(gmin) >= 1.0, (heading, min(gmin))
         assert min(gmin) < 25.0  # the box came close enough for the barrier rows to be on
-        assert not trial.any_contact
+        assert not plant.any_contact
 
 
 def test_link_clearance_fields_are_consistent(ctx):  # type: ignore[no-untyped-def]
@@ -103,10 +108,10 @@ def test_builtin_robot_by_name(name):  # type: ignore[no-untyped-def]
 def test_two_boxes_preset_runs_every_mode(ctx):  # type: ignore[no-untyped-def]
     specs = sample_trials(ctx.config, 4, 0, "dynamic", "two-boxes")
     assert all(len(s.extra_boxes) == 1 for s in specs)
-    sides = {np.sign(np.sin(np.radians(b["heading_deg"]))) for s in specs for b in s.extra_boxes}
+    sides = {np.sign(np.sin(np.radians(b.heading_deg))) for s in specs for b in s.extra_boxes}
     assert sides <= {-1.0, 1.0}
     s = specs[1]
-    delay = s.extra_boxes[0]["launch_time"]
+    delay = s.extra_boxes[0].launch_time
     assert 0.0 <= delay <= 0.3
     for mode in ("dynamic", "quasi-static", "none", "cbf"):
         res = simulate_trial(s.with_mode(mode), ctx)

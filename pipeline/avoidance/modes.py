@@ -10,7 +10,7 @@ from enum import IntEnum
 
 from pipeline.errors import ConfigError
 
-__all__ = ["AvoidanceMode"]
+__all__ = ["AvoidanceMode", "sees_obstacle_velocity"]
 
 
 class AvoidanceMode(IntEnum):
@@ -32,6 +32,11 @@ class AvoidanceMode(IntEnum):
         """The name used on the command line, in configs and in run folders (``"quasi-static"``)."""
         return self.name.lower().replace("_", "-")
 
+    @property
+    def sees_velocity(self) -> bool:
+        """:func:`sees_obstacle_velocity` of this mode."""
+        return sees_obstacle_velocity(self)
+
     @classmethod
     def labels(cls) -> tuple[str, ...]:
         """Every mode's :attr:`label`, in iteration order."""
@@ -49,3 +54,11 @@ class AvoidanceMode(IntEnum):
             if m.label == text:
                 return m
         raise ConfigError(f"unknown avoidance mode {text!r}; valid: {', '.join(cls.labels())}")
+
+
+def sees_obstacle_velocity(mode: int) -> bool:
+    """Whether the controller in ``mode`` (an :class:`AvoidanceMode` or its integer code) uses the
+    obstacles' velocities: every mode but the quasi-static baseline (``NONE`` does not avoid, so
+    the answer does not change its command). The one rule for the compiled tick (which compiles
+    this very function, :mod:`pipeline.sim.control.tick`) and its numpy reference."""
+    return mode != AvoidanceMode.QUASI_STATIC

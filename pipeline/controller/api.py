@@ -40,12 +40,19 @@ class JointState:
 @dataclass(frozen=True, slots=True)
 class TrackerFrame:
     """One tracker sample of obstacle ``name``: captured at ``stamp`` [s] (robot clock), its
-    ``position`` (3,) [m] and ``orientation`` (4,) ``w x y z`` in the arm's base frame."""
+    ``position`` (3,) [m] and ``orientation`` (4,) ``w x y z`` in the arm's base frame.
+
+    ``linear_velocity`` (3,) [m/s] and ``angular_velocity`` (3,) [rad/s] (world frame), when a
+    tracker measures the twist too (a simulator's ground truth, ``[sensing] oracle``): the
+    controller then takes the frame as the obstacle's state instead of filtering it. A motion
+    capture system gives poses only (both None)."""
 
     name: str
     stamp: float
     position: np.ndarray
     orientation: np.ndarray
+    linear_velocity: np.ndarray | None = None
+    angular_velocity: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +29,13 @@ from pipeline.runs import RunFolder, RunHeader, aggregate
 from pipeline.sim.backends import Backend, LocalBackend, make_backend, run_trials
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.reach import sample_reach
+from pipeline.sim.spec import BoxLaunch, TrialSpec
 from pipeline.sim.trial import TrialContext, TrialResult, prepare, simulate_trial
 
 __all__ = [
     "AVOIDANCE_MODES",
     "TASKS",
+    "BoxLaunch",
     "TrialSpec",
     "execute",
     "iter_specs",
@@ -50,57 +51,11 @@ AVOIDANCE_MODES = AvoidanceMode.labels()
 TASKS = ("hold", "reach")
 
 
-@dataclass(frozen=True)
-class TrialSpec:
-    """One sampled scenario (identical across avoidance modes) and the mode to run it with.
-
-    ``box_speed`` [m/s] launch (peak) speed; ``box_spin_deg`` [deg/s] signed spin about the
-    vertical; ``heading_deg`` direction of travel in the table plane; ``launch_distance`` [m] from
-    the aim point, which is the target's (x, y) plus ``(aim_dx, aim_dy)`` [m]; ``yaw_deg`` initial
-    box yaw; ``duration`` [s] minimum trial time; ``max_duration`` [s] cap.
-
-    Task and launch (the contract between the hold and reach tasks and the box presets):
-    ``task`` ``"hold"`` (the arm holds the attractor; the paper's experiment) or ``"reach"`` (the
-    arm starts at rest at ``start`` [m], the flange position, and follows the learned motion to the
-    attractor); ``aim`` [m] the table-plane point (x, y) the box's path goes through before the
-    ``(aim_dx, aim_dy)`` offset (None: the target's (x, y)); ``launch_time`` [s] after the trial's
-    start at which the box is launched (it rests at its launch pose before); ``extra_boxes`` more
-    boxes launched in the same trial, each a mapping with the keys of the first box
-    (``box_speed``, ``box_spin_deg``, ``heading_deg``, ``launch_distance``, ``aim``, ``aim_dx``,
-    ``aim_dy``, ``yaw_deg``, ``launch_time``).
-    """
-
-    index: int
-    seed: int
-    avoidance: str
-    box_speed: float
-    box_spin_deg: float
-    heading_deg: float
-    launch_distance: float
-    aim_dx: float
-    aim_dy: float
-    yaw_deg: float
-    duration: float
-    max_duration: float | None = None
-    preset: str = "paper"
-    task: str = "hold"
-    start: tuple[float, float, float] | None = None
-    aim: tuple[float, float] | None = None
-    launch_time: float = 0.0
-    extra_boxes: tuple[dict[str, Any], ...] = ()
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def with_mode(self, avoidance: str) -> TrialSpec:
-        return TrialSpec(**{**self.to_dict(), "avoidance": avoidance})
-
-
 def sample_trials(
     config: DodgeConfig,
     n: int,
     seed: int,
-    avoidance: str = "dynamic",
+    avoidance: AvoidanceMode | str = AvoidanceMode.DYNAMIC,
     preset: str | None = None,
     *,
     task: str = "hold",
@@ -115,7 +70,7 @@ def sample_trials(
     crosses its nominal path (:func:`pipeline.sim.reach.sample_reach`; ``model`` a
     :class:`~pipeline.seds.model.SedsModel` recording ``demo_starts``; ``starts`` (M, 3) a subset of
     them to draw from, e.g. the ones the arm can reach)."""
-    AvoidanceMode.parse(avoidance)  # refuses an unknown mode, listing the valid ones
+    avoidance = AvoidanceMode.parse(avoidance)  # refuses an unknown mode, listing the valid ones
     if task not in TASKS:
         raise ConfigError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
     if task == "reach":
@@ -163,8 +118,8 @@ def sample_trials(
 _BOX_GAP = 0.4
 
 
-def _extra_box(sc: Any, seed: int, i: int, k: int, heading0: float, distance0: float) -> dict[str, Any]:
-    """Box ``k`` ≥ 1 of trial ``i`` (the ``extra_boxes`` mapping of :class:`TrialSpec`): sampled like
+def _extra_box(sc: Any, seed: int, i: int, k: int, heading0: float, distance0: float) -> BoxLaunch:
+    """Box ``k`` ≥ 1 of trial ``i`` (of :attr:`TrialSpec.extra_boxes`): sampled like
     the first from its own stream (the first box's draws stay those of a one-box trial), from
     either side, launched ``box_delay`` after the first. It rests at its launch pose until then;
     from the first box's side it starts at least 0.4 m farther than the first (launch distance
@@ -175,20 +130,13 @@ def _extra_box(sc: Any, seed: int, i: int, k: int, heading0: float, distance0: f
     speed = float(rng.uniform(*sc.speed))
     spin = float(rng.uniform(*sc.spin_deg) * rng.choice([-1.0, 1.0]))
     distance = float(rng.uniform(*sc.distance))
-    out = {
-        "box_speed": speed,
-        "box_spin_deg": spin,
-        "heading_deg": heading,
-        "launch_distance": distance,
-        "aim": None,
-        "aim_dx": float(rng.uniform(-sc.aim_offset[0], sc.aim_offset[0])),
-        "aim_dy": float(rng.uniform(-sc.aim_offset[1], sc.aim_offset[1])),
-        "yaw_deg": float(rng.uniform(0.0, 180.0)),
-        "launch_time": float(rng.uniform(*sc.box_delay)),
-    }
+    aim_dx = float(rng.uniform(-sc.aim_offset[0], sc.aim_offset[0]))
+    aim_dy = float(rng.uniform(-sc.aim_offset[1], sc.aim_offset[1]))
+    yaw = float(rng.uniform(0.0, 180.0))
+    delay = float(rng.uniform(*sc.box_delay))
     if np.sign(np.sin(np.radians(heading))) == np.sign(np.sin(np.radians(heading0))):
-        out["launch_distance"] = max(distance, distance0 + _BOX_GAP)
-    return out
+        distance = max(distance, distance0 + _BOX_GAP)
+    return BoxLaunch(speed, spin, heading, distance, None, aim_dx, aim_dy, yaw, delay)
 
 
 def run_trial(spec: TrialSpec, context: TrialContext) -> TrialResult:
@@ -266,8 +214,8 @@ def run_campaign(
     """
     modes = {s.avoidance for s in specs}
     if len(modes) > 1:
-        raise ConfigError(f"a run folder holds one avoidance mode, got {sorted(modes)}")
-    mode = next(iter(modes)) if modes else "dynamic"
+        raise ConfigError(f"a run folder holds one avoidance mode, got {sorted(m.label for m in modes)}")
+    mode = (next(iter(modes)) if modes else AvoidanceMode.DYNAMIC).label
     prepare(context)  # validate model, shape, robot before any trial starts
     folder = RunFolder(run_dir)
     robot = context.robot_path or _robot_label(context.robot_name)
@@ -301,7 +249,7 @@ def iter_specs(
     config: DodgeConfig,
     n: int,
     seed: int,
-    modes: Iterable[str],
+    modes: Iterable[AvoidanceMode | str],
     preset: str | None,
     *,
     task: str = "hold",
@@ -309,5 +257,7 @@ def iter_specs(
     starts: Any = None,
 ) -> dict[str, list[TrialSpec]]:
     """The same sampled scenarios for each mode."""
-    base = sample_trials(config, n, seed, "dynamic", preset, task=task, model=model, starts=starts)
+    base = sample_trials(
+        config, n, seed, AvoidanceMode.DYNAMIC, preset, task=task, model=model, starts=starts
+    )
     return {m: [s.with_mode(m) for s in base] for m in modes}

@@ -26,9 +26,17 @@ import numpy.typing as npt
 
 from pipeline import so3
 from pipeline.errors import DataError
-from pipeline.sim.tracking import BoxTracker, TrackerConfig
+from pipeline.sim.controller import ObstacleFilter, tracker_config
+from pipeline.sim.tracking import TrackerConfig
 
-__all__ = ["BoxSensing", "Measurement", "MeasurementStream", "PoseSensor", "simulate_measurements"]
+__all__ = [
+    "BoxSensing",
+    "Measurement",
+    "MeasurementStream",
+    "PoseSensor",
+    "simulate_measurements",
+    "tracker_sensor",
+]
 
 
 class Measurement(NamedTuple):
@@ -187,48 +195,44 @@ def simulate_measurements(
     )
 
 
+def tracker_sensor(cfg: Any, rng: np.random.Generator) -> PoseSensor:
+    """The simulated tracker of a ``[sensing]`` config (:class:`~pipeline.sim.config.SensingConfig`):
+    its rate, latency, jitter, noise and dropout; ``rng`` draws the noise."""
+    return PoseSensor(
+        cfg.rate,
+        cfg.latency,
+        cfg.position_noise,
+        math.radians(cfg.orientation_noise_deg),
+        rng,
+        jitter=cfg.latency_jitter,
+        dropout=cfg.dropout,
+    )
+
+
 class BoxSensing:
-    """Sensor + filter of one trial. ``observe(t, p, q)`` at every physics step (true pose);
-    returns True when new frames were fused; then :attr:`state` (13,) ``[p, q, v, ω]`` is the
-    estimate at :attr:`time` (capture time of the last fused frame; −1 before the first).
+    """Sensor + filter of one box in one loop (the plant's tracker feeding the controller's
+    filter, :class:`pipeline.sim.controller.ObstacleFilter`). ``observe(t, p, q)`` at every physics
+    step (true pose); returns True when new frames were fused; then :attr:`state` (13,)
+    ``[p, q, v, ω]`` is the estimate at :attr:`time` (capture time of the last fused frame; −1
+    before the first).
 
     ``cfg`` is the trial's :class:`~pipeline.sim.config.SensingConfig`; ``rng`` draws the sensor noise.
     """
 
-    #: the filter's state order (p, v, q, ω) -> the trial's (p, q, v, ω)
-    _ORDER = np.array([0, 1, 2, 6, 7, 8, 9, 3, 4, 5, 10, 11, 12])
-
     def __init__(self, cfg: Any, rng: np.random.Generator):
-        tc = TrackerConfig(
-            rate_hz=cfg.rate,
-            latency_s=cfg.latency,
-            latency_jitter_s=cfg.latency_jitter,
-            position_noise_std=max(cfg.position_noise, 1e-9),
-            orientation_noise_std=max(math.radians(cfg.orientation_noise_deg), 1e-9),
-            dropout_probability=cfg.dropout,
-            accel_psd=cfg.accel_psd,
-            angular_accel_psd=cfg.angular_accel_psd,
-        )
-        self._kf = BoxTracker(tc)
-        self._sensor = PoseSensor(
-            cfg.rate,
-            cfg.latency,
-            cfg.position_noise,
-            math.radians(cfg.orientation_noise_deg),
-            rng,
-            jitter=cfg.latency_jitter,
-            dropout=cfg.dropout,
-        )
-        self.state = np.zeros(13)
-        self.state[3] = 1.0
-        self.time = -1.0
+        self._filter = ObstacleFilter(tracker_config(cfg))
+        self._sensor = tracker_sensor(cfg, rng)
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._filter.state
+
+    @property
+    def time(self) -> float:
+        return self._filter.time
 
     def observe(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> bool:
         frames = self._sensor.observe(t, position, quaternion)
-        if not frames:
-            return False
         for fr in frames:
-            self._kf.update(fr.t_capture, fr.position, fr.orientation)
-        self.state[:] = self._kf.state()[self._ORDER]
-        self.time = float(self._kf.time)
-        return True
+            self._filter.update(fr.t_capture, fr.position, fr.orientation)
+        return bool(frames)

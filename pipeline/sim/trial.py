@@ -29,26 +29,29 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.controller.api import JointCommand, JointState, TrackerFrame
 from pipeline.sim.config import DodgeConfig
-from pipeline.sim.context import Prepared, TrialContext, advance_reference, prepare
-from pipeline.sim.control import B_LEN, O_AT
-from pipeline.sim.control.tick import arm_tick, boxes_tick
+from pipeline.sim.context import Prepared, TrialContext, prepare
+from pipeline.sim.control import O_AT
+from pipeline.sim.control.layout import B_AT
+from pipeline.sim.controller import Controller, chain_index
 from pipeline.sim.envelope import BoxEnvelope, box_envelope
 from pipeline.sim.reach import reach_nominal, start_posture
 from pipeline.sim.scene import launch_box, obstacle_contact
-from pipeline.sim.sensing import BoxSensing
-from pipeline.sim.tracking import predict_state
-from pipeline.sim.wholearm import WI_SLACK
+from pipeline.sim.sensing import tracker_sensor
+from pipeline.sim.spec import BoxLaunch, TrialSpec
 
 __all__ = [
     "BoxEnvelope",
+    "Plant",
     "Prepared",
     "TrialContext",
     "TrialResult",
     "box_envelope",
     "prepare",
+    "run_in_process",
     "simulate_trial",
+    "trial_controller",
 ]
 
 
@@ -59,11 +62,6 @@ class TrialResult:
     index: int
     summary: dict[str, Any]
     arrays: dict[str, np.ndarray] = field(repr=False)
-
-
-def _chain(adr: np.ndarray) -> slice | np.ndarray:
-    """A slice for contiguous addresses (faster indexing), else the addresses."""
-    return slice(int(adr[0]), int(adr[0]) + len(adr)) if np.all(np.diff(adr) == 1) else adr
 
 
 class _Record:
@@ -117,80 +115,59 @@ class _Record:
 
 
 class _Box:
-    """One box of a trial: its ids in the scene, its launch (the first box from the spec's own
-    fields, box k ≥ 1 from ``spec.extra_boxes[k − 1]``, keys of :class:`pipeline.sim.campaign.TrialSpec`)
-    and its tracker."""
+    """One box of a trial on the plant side: its ids in the scene, its launch (:class:`BoxLaunch`)
+    and the simulated tracker that watches it."""
 
     def __init__(
         self,
-        spec: Any,
-        extra: dict[str, Any] | None,
+        spec: TrialSpec,
+        launch: BoxLaunch,
         k: int,
         sc: Any,
         target: np.ndarray,
         cfg: DodgeConfig,
         dt: float,
     ) -> None:
-        src = (
-            extra
-            if extra is not None
-            else {
-                name: getattr(spec, name)
-                for name in (
-                    "box_speed",
-                    "box_spin_deg",
-                    "heading_deg",
-                    "launch_distance",
-                    "aim",
-                    "aim_dx",
-                    "aim_dy",
-                    "yaw_deg",
-                    "launch_time",
-                )
-            }
-        )
+        self.name = box_name(k)
         self.body, self.geom, self.qadr, self.dadr = (
-            sc.boxes[k]
-            if k > 0
-            else (
-                sc.box_body,
-                sc.box_geom,
-                sc.box_qadr,
-                sc.box_dadr,
-            )
+            sc.boxes[k] if k > 0 else (sc.box_body, sc.box_geom, sc.box_qadr, sc.box_dadr)
         )
-        heading = math.radians(float(src["heading_deg"]))
+        heading = math.radians(launch.heading_deg)
         self.u = np.array([math.cos(heading), math.sin(heading)])
-        aim = src.get("aim")
-        base = np.asarray(target[:2] if aim is None else aim, dtype=float)
-        self.aim = base + np.array([float(src.get("aim_dx", 0.0)), float(src.get("aim_dy", 0.0))])
-        self.start = self.aim - float(src["launch_distance"]) * self.u
-        self.yaw = math.radians(float(src.get("yaw_deg", 0.0)))
-        self.velocity = float(src["box_speed"]) * self.u
-        self.spin = math.radians(float(src.get("box_spin_deg", 0.0)))
-        self.launch_step = round(float(src.get("launch_time", 0.0)) / dt)
+        base = np.asarray(target[:2] if launch.aim is None else launch.aim, dtype=float)
+        self.aim = base + np.array([launch.aim_dx, launch.aim_dy])
+        self.start = self.aim - launch.launch_distance * self.u
+        self.yaw = math.radians(launch.yaw_deg)
+        self.velocity = launch.box_speed * self.u
+        self.spin = math.radians(launch.box_spin_deg)
+        self.launch_step = round(launch.launch_time / dt)
         seq = [spec.seed, spec.index, 7] if k == 0 else [spec.seed, spec.index, 7, k]
-        self.sensing = BoxSensing(cfg.sensing, np.random.default_rng(np.random.SeedSequence(seq)))
-        self.state = np.zeros(B_LEN)
-        self.state[3] = 1.0
-        self.est_pred = np.zeros(B_LEN)
-        self.done = False
+        self.sensor = tracker_sensor(cfg.sensing, np.random.default_rng(np.random.SeedSequence(seq)))
 
 
-class _Trial:
-    """The state of one running trial (the loop of the module docstring)."""
+def box_name(k: int) -> str:
+    """The tracked name of box ``k`` (``box``, ``box_1``, …): its ``obstacles/<name>/pose`` topic."""
+    return "box" if k == 0 else f"box_{k}"
 
-    def __init__(self, spec: Any, cfg: DodgeConfig, prep: Prepared) -> None:
+
+class Plant:
+    """The simulated world of one trial: the MuJoCo scene (arm, table, boxes), the box launches and
+    the simulated 240 Hz tracker, what a lab has around its robot. It speaks to a controller only
+    through :mod:`pipeline.controller.api` records: :meth:`joint_state` and :meth:`frames` out,
+    :meth:`apply` in. One physics step is :meth:`begin_step` (launch, ``mj_step1``, contacts,
+    tracker), the controller's turn when :meth:`control_due`, :meth:`record`, then :meth:`end_step`.
+    """
+
+    def __init__(self, spec: TrialSpec, cfg: DodgeConfig, prep: Prepared) -> None:
         self.spec = spec
         self.cfg = cfg
         self.prep = prep
         sc = self.sc = prep.scene
         m = self.m = sc.model
         self.d = mujoco.MjData(m)
-        mode = AvoidanceMode.parse(spec.avoidance)
         self.dt = m.opt.timestep
         self.ctrl_every = round(1.0 / (cfg.control.rate * self.dt))
-        self.qs, self.ds = _chain(sc.qadr), _chain(sc.dadr)
+        self.qs, self.ds = chain_index(sc.qadr), chain_index(sc.dadr)
         self.ap = slice(int(sc.act_pos[0]), int(sc.act_pos[0]) + 7)
         self.av = slice(int(sc.act_vel[0]), int(sc.act_vel[0]) + 7)
         self.oracle = cfg.sensing.oracle
@@ -199,12 +176,8 @@ class _Trial:
         self.tol = cfg.reach.tolerance
         self.t_reach = math.inf
         self.dist = math.inf
-        self.boxes = [
-            _Box(spec, b, k, sc, prep.target, cfg, self.dt) for k, b in enumerate([None, *spec.extra_boxes])
-        ]
-        self.est = np.zeros((len(self.boxes), B_LEN))
-        self.q_ref = self._launch()
-        self.sensing = self.boxes[0].sensing
+        self.boxes = [_Box(spec, b, k, sc, prep.target, cfg, self.dt) for k, b in enumerate(spec.boxes())]
+        self.q0 = self._launch()
         dur = cfg.scenario.max_duration if spec.max_duration is None else spec.max_duration
         self.max_steps = round(dur / self.dt)
         self.min_steps = round(spec.duration / self.dt)
@@ -213,42 +186,30 @@ class _Trial:
         self.geom_li = np.array([self.link_names.index(n) for n in prep.geom_link], dtype=np.int64)
         self.link_min = np.full(len(self.link_names), np.inf)
         self.rec = _Record(self.max_steps // cfg.physics.record_every + 2, len(self.link_names))
-        self.J = np.zeros((3, m.nv))
-        self.pts = [int(b) for b in prep.points]
-        n_pts = len(self.pts) if mode != AvoidanceMode.NONE else 0
-        buffers = prep.tick_buffers(mode, self.est, n_pts)
-        self.Xc, self.Jc, self.out = buffers.Xc, buffers.Jc, buffers.out
-        self.buffers = tuple(buffers)  # a plain tuple: numba's fast dispatch (see TickBuffers)
-        self.Jtmp = np.zeros((3, m.nv))
-        self.cur = self.boxes[0].state
-        self.whole_arm = prep.whole_arm
-        if self.whole_arm:
-            arm = prep.arm_arrays(self.d)
-            self.arm_info, self.link_gamma = arm.info, arm.link_gamma
-            self.arm = tuple(arm)
-        self.relaxed_ticks = 0
         self.hit = np.zeros(m.ngeom, dtype=bool)
         self.contact_flag = self.any_contact = self.sat_flag = False
-        self.sat_ticks = 0
         self.max_dev = 0.0
         self.min_clear = np.inf
         self.fromto = np.zeros(6)
         self.pass_dist = 0.5 * math.hypot(cfg.box.size[0], cfg.box.size[1]) + 0.15
         self.boxes_position = np.zeros((self.rec.t.shape[0], len(self.boxes), 3))
-        self.q_lo = np.ascontiguousarray(sc.q_range[:, 0])
-        self.q_hi = np.ascontiguousarray(sc.q_range[:, 1])
         self.step = 0
+        self.t = 0.0
         self.end = "max_duration"
+
+    @property
+    def obstacle_names(self) -> tuple[str, ...]:
+        """The tracked boxes' names, in scene order."""
+        return tuple(bx.name for bx in self.boxes)
 
     def _launch(self) -> np.ndarray:
         """Arm at rest at its home posture (hold) or at ``spec.start`` (reach,
         :mod:`pipeline.sim.reach`), every box at its launch pose (moving from its ``launch_time``
-        on); returns the joint reference."""
+        on); returns the initial joint positions (the servos hold them)."""
         spec, sc, d, prep = self.spec, self.sc, self.d, self.prep
         q0 = prep.q_home if not self.reach else start_posture(sc, np.asarray(spec.start), prep.q_home)
         d.qpos[sc.qadr] = q0
-        q_ref = q0.copy()
-        d.ctrl[self.ap] = q_ref
+        d.ctrl[self.ap] = q0
         d.ctrl[self.av] = 0.0
         for k, bx in enumerate(self.boxes):
             moving = bx.launch_step <= 0
@@ -256,63 +217,78 @@ class _Trial:
                 sc, d, bx.start, bx.yaw, bx.velocity if moving else np.zeros(2), bx.spin if moving else 0.0, k
             )
         mujoco.mj_forward(self.m, d)
-        return q_ref
+        return q0
 
-    def _box_estimate(self, t: float, bx: _Box) -> np.ndarray:
-        """The state of box ``bx`` the controller sees at ``t``: the truth (oracle), the filter's
-        estimate extrapolated to ``t`` (or not), or "at rest far away" before the first frame and
-        before the box's launch (a waiting box is outside the tracked volume)."""
+    # ---------------------------------------------------------------- one physics step
+    def begin_step(self, step: int) -> list[TrackerFrame]:
+        """Physics step ``step`` up to the controller's turn: a delayed box starts, ``mj_step1``
+        (kinematics, collisions), contacts of moving links flagged; returns the tracker frames
+        delivered by now (none before a box's launch: it enters the tracked volume then; with
+        ``[sensing] oracle`` the true state with its twist at each control instant)."""
+        m, d, sc = self.m, self.d, self.sc
+        self.step = step
+        t = self.t = step * self.dt
+        for bx in self.boxes:
+            if step == bx.launch_step and step > 0:  # a delayed box starts now
+                d.qvel[bx.dadr : bx.dadr + 3] = (bx.velocity[0], bx.velocity[1], 0.0)
+                d.qvel[bx.dadr + 5] = bx.spin
+        mujoco.mj_step1(m, d)
+        if d.ncon and obstacle_contact(d.contact.geom, sc.moving_mask, sc.obstacle_mask, self.hit):
+            self.contact_flag = True
+            self.any_contact = True
+        frames: list[TrackerFrame] = []
+        for bx in self.boxes:
+            if step < bx.launch_step:
+                continue
+            if self.oracle:
+                if self.control_due():
+                    ba, bv = bx.qadr, bx.dadr
+                    frames.append(
+                        TrackerFrame(
+                            bx.name,
+                            t,
+                            d.qpos[ba : ba + 3].copy(),
+                            d.qpos[ba + 3 : ba + 7].copy(),
+                            d.qvel[bv : bv + 3].copy(),
+                            d.xmat[bx.body].reshape(3, 3) @ d.qvel[bv + 3 : bv + 6],
+                        )
+                    )
+                continue
+            for fr in bx.sensor.observe(t, d.qpos[bx.qadr : bx.qadr + 3], d.qpos[bx.qadr + 3 : bx.qadr + 7]):
+                frames.append(TrackerFrame(bx.name, fr.t_capture, fr.position, fr.orientation))
+        return frames
+
+    def control_due(self) -> bool:
+        """Whether this step is a control instant (``[control] rate``)."""
+        return self.step % self.ctrl_every == 0
+
+    def joint_state(self) -> JointState:
+        """The arm's measured state now (the joint encoders)."""
         d = self.d
-        ba, bv = bx.qadr, bx.dadr
-        if self.step < bx.launch_step:
-            bx.state[0:3] = (10.0, 10.0, 0.0)
-            return bx.state
-        if self.oracle:
-            bx.state[0:7] = d.qpos[ba : ba + 7]
-            bx.state[7:10] = d.qvel[bv : bv + 3]
-            bx.state[10:13] = d.xmat[bx.body].reshape(3, 3) @ d.qvel[bv + 3 : bv + 6]
-            return bx.state
-        sensing = bx.sensing
-        if sensing.time < 0:
-            bx.state[0:3] = (10.0, 10.0, 0.0)
-            return bx.state
-        if self.predict:
-            predict_state(sensing.state, t - sensing.time, bx.est_pred)
-            return bx.est_pred
-        return sensing.state
+        return JointState(self.t, d.qpos[self.qs].copy(), d.qvel[self.ds].copy())
 
-    def _control(self, t: float) -> None:
-        d, m, sc = self.d, self.m, self.sc
-        for k, bx in enumerate(self.boxes):
-            self.est[k] = self._box_estimate(t, bx)
-        cur = self.est
-        self.cur = cur[0]
-        mujoco.mj_jacSite(m, d, self.J, None, sc.site)
-        for c in range(self.Xc.shape[0]):
-            b = self.pts[c]
-            self.Xc[c] = d.xpos[b]
-            mujoco.mj_jacBody(m, d, self.Jtmp, None, b)
-            self.Jc[c] = self.Jtmp[:, self.ds]
-        out = self.out
-        x, J, q = d.site_xpos[sc.site], self.J[:, self.ds], d.qpos[self.qs]
-        if self.whole_arm:
-            arm_tick(x, J, q, self.buffers, self.arm)
-            if self.arm_info[WI_SLACK] > 1e-9:
-                self.relaxed_ticks += 1
-        else:
-            boxes_tick(x, J, q, self.buffers)
-        qdot = out[O_AT.qdot : O_AT.qdot + 7]
-        if out[O_AT.ratio] > 1.0:
-            self.sat_ticks += 1
-            self.sat_flag = True
-        advance_reference(self.q_ref, qdot, self.ctrl_every * self.dt, self.q_lo, self.q_hi)
-        d.ctrl[self.ap] = self.q_ref
-        d.ctrl[self.av] = qdot
+    def apply(self, command: JointCommand) -> None:
+        """Set the joint servos to the command (position reference, velocity feed-forward)."""
+        self.d.ctrl[self.ap] = command.position
+        self.d.ctrl[self.av] = command.velocity
 
-    def _record(self, t: float, bpos: np.ndarray, bquat: np.ndarray) -> None:
+    def end_step(self) -> None:
+        """``mj_step2``: integrate."""
+        mujoco.mj_step2(self.m, self.d)
+
+    def record_due(self) -> bool:
+        return self.step % self.cfg.physics.record_every == 0
+
+    def record(self, ctrl: Any) -> None:
+        """One recorded sample; ``ctrl`` the controller's telemetry of its last tick (the command's
+        ẋ, Γ of the nearest box, the box estimate, whether it saturated): a
+        :class:`~pipeline.sim.controller.Controller` in process."""
         d, m, sc, rec = self.d, self.m, self.sc, self.rec
+        t = self.t
         k = rec.k
-        bv = sc.box_dadr
+        ba, bv = sc.box_qadr, sc.box_dadr
+        bpos = d.qpos[ba : ba + 3]
+        bquat = d.qpos[ba + 3 : ba + 7]
         ee = d.site_xpos[sc.site]
         rec.t[k] = t
         rec.q[k] = d.qpos[self.qs]
@@ -320,16 +296,18 @@ class _Trial:
         rec.ee[k] = ee
         rec.box_position[k] = bpos
         rec.box_orientation[k] = bquat
-        if not self.oracle and self.sensing.time >= 0:
-            rec.box_position_est[k] = self.cur[0:3]
-            rec.box_orientation_est[k] = self.cur[3:7]
+        if not self.oracle and ctrl.has_estimate(0):
+            est = ctrl.estimates[0]
+            rec.box_position_est[k] = est[B_AT.p : B_AT.p + 3]
+            rec.box_orientation_est[k] = est[B_AT.q : B_AT.q + 4]
         else:
             rec.box_position_est[k] = bpos
             rec.box_orientation_est[k] = bquat
         rec.box_linvel[k] = d.qvel[bv : bv + 3]
         rec.box_angvel[k] = d.xmat[sc.box_body].reshape(3, 3) @ d.qvel[bv + 3 : bv + 6]
-        rec.xdot_cmd[k] = self.out[O_AT.xdot : O_AT.xdot + 3]
-        rec.gamma_box[k] = self.out[O_AT.gamma_box]
+        out = ctrl.output
+        rec.xdot_cmd[k] = out[O_AT.xdot : O_AT.xdot + 3]
+        rec.gamma_box[k] = out[O_AT.gamma_box]
         clr = 1.0
         lc = rec.link_clearance[k]
         lc[:] = 1.0
@@ -359,9 +337,11 @@ class _Trial:
             self.t_reach = t  # last entry into the tolerance ball
         rec.k = k + 1
 
-    def _finished(self) -> bool:
+    def finished(self) -> bool:
         """Past the sampled duration: has every box been launched and passed the arm or stopped
         (and, in the reach task, is the flange within the tolerance of the target)?"""
+        if self.step < self.min_steps:
+            return False
         d = self.d
         if self.reach and self.dist > self.tol:
             return False
@@ -379,42 +359,14 @@ class _Trial:
         self.end = "passed" if all(e == "passed" for e in ends) else "stopped"
         return True
 
-    def run(self) -> None:
-        m, d, sc = self.m, self.d, self.sc
-        ba = sc.box_qadr
-        obst = sc.obstacle_mask
-        rec_every = self.cfg.physics.record_every
-        for step in range(self.max_steps + 1):
-            self.step = step
-            t = step * self.dt
-            for bx in self.boxes:
-                if step == bx.launch_step and step > 0:  # a delayed box starts now
-                    d.qvel[bx.dadr : bx.dadr + 3] = (bx.velocity[0], bx.velocity[1], 0.0)
-                    d.qvel[bx.dadr + 5] = bx.spin
-            mujoco.mj_step1(m, d)
-            if d.ncon and obstacle_contact(d.contact.geom, sc.moving_mask, obst, self.hit):
-                self.contact_flag = True
-                self.any_contact = True
-            bpos = d.qpos[ba : ba + 3]
-            bquat = d.qpos[ba + 3 : ba + 7]
-            if not self.oracle:
-                for bx in self.boxes:
-                    if step < bx.launch_step:  # the box enters the tracked volume at its launch
-                        continue
-                    bx.sensing.observe(t, d.qpos[bx.qadr : bx.qadr + 3], d.qpos[bx.qadr + 3 : bx.qadr + 7])
-            if step % self.ctrl_every == 0:
-                self._control(t)
-            if step % rec_every == 0:
-                self._record(t, bpos, bquat)
-            if step >= self.min_steps and self._finished():
-                break
-            mujoco.mj_step2(m, d)
-
-    def summary(self) -> dict[str, Any]:
+    def summary(self, ctrl: Any) -> dict[str, Any]:
+        """The ``trial/1`` summary; ``ctrl`` the controller (its saturated and relaxed tick counts)."""
         spec = self.spec
         lm = self.link_min
+        tick = self.ctrl_every * self.dt
         extra: dict[str, Any] = {}
         if self.reach:
+            assert spec.start is not None
             extra = {
                 "start": [float(v) for v in spec.start],
                 "reached": bool(self.dist <= self.tol),
@@ -423,12 +375,12 @@ class _Trial:
             }
         return {
             "index": spec.index,
-            "avoidance": spec.avoidance,
+            "avoidance": spec.avoidance.label,
             "params": spec.to_dict(),
             "success": not self.any_contact and extra.get("reached", True),
             "min_clearance": float(self.min_clear),
             "max_ee_deviation": self.max_dev,
-            "time_saturated": self.sat_ticks * self.ctrl_every * self.dt,
+            "time_saturated": ctrl.saturated_ticks * tick,
             "contact_bodies": self.sc.geom_body_names(np.flatnonzero(self.hit)),
             "duration": self.step * self.dt,
             "end": self.end,
@@ -436,21 +388,50 @@ class _Trial:
             "predict": bool(self.predict),
             "link_clearance": {n: float(v) for n, v in zip(self.link_names, lm, strict=True)},
             "closest_link": self.link_names[int(np.argmin(lm))] if len(lm) else None,
-            "whole_arm": bool(self.whole_arm),
+            "whole_arm": bool(self.prep.whole_arm),
             "posture_seed": int(self.prep.posture_index),
-            "time_relaxed": self.relaxed_ticks * self.ctrl_every * self.dt,
+            "time_relaxed": ctrl.relaxed_ticks * tick,
             **extra,
         }
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The ``trial/1`` arrays recorded so far."""
+        arrays = self.rec.arrays(self.prep.target)
+        if len(self.boxes) > 1:  # every box's true position (T, nb, 3) [m]
+            arrays["boxes_position"] = self.boxes_position[: self.rec.k].copy()
+        return arrays
 
-def simulate_trial(spec: Any, ctx: TrialContext) -> TrialResult:
-    """Run one trial (see the module docstring); ``spec`` is a :class:`pipeline.sim.campaign.TrialSpec`
-    (its ``avoidance`` an :class:`~pipeline.avoidance.modes.AvoidanceMode` label)."""
-    trial = _Trial(spec, ctx.config, prepare(ctx, n_boxes=1 + len(spec.extra_boxes)))
-    trial.run()
-    arrays = trial.rec.arrays(trial.prep.target)
-    if len(trial.boxes) > 1:  # every box's true position (T, nb, 3) [m]
-        arrays["boxes_position"] = trial.boxes_position[: trial.rec.k].copy()
-    if trial.reach:
+
+def trial_controller(spec: TrialSpec, cfg: DodgeConfig, prep: Prepared, plant: Plant) -> Controller:
+    """The controller of a trial: ``spec``'s mode, the config's sensing, the plant's control
+    period and tracked boxes."""
+    return Controller(prep, spec.avoidance, cfg.sensing, plant.ctrl_every * plant.dt, plant.obstacle_names)
+
+
+def run_in_process(plant: Plant, ctrl: Any) -> None:
+    """The in-process host: the plant's physics loop with the controller called at each control
+    instant through the :mod:`pipeline.controller.api` records (frames, joint state, command)."""
+    for step in range(plant.max_steps + 1):
+        for fr in plant.begin_step(step):
+            ctrl.tracker_frame(fr)
+        if plant.control_due():
+            plant.apply(ctrl.command(plant.joint_state()))
+            if ctrl.saturated:
+                plant.sat_flag = True
+        if plant.record_due():
+            plant.record(ctrl)
+        if plant.finished():
+            break
+        plant.end_step()
+
+
+def simulate_trial(spec: TrialSpec, ctx: TrialContext) -> TrialResult:
+    """Run one trial (see the module docstring): the plant and the controller in this process."""
+    prep = prepare(ctx, n_boxes=len(spec.boxes()))
+    plant = Plant(spec, ctx.config, prep)
+    ctrl = trial_controller(spec, ctx.config, prep, plant)
+    run_in_process(plant, ctrl)
+    arrays = plant.arrays()
+    if plant.reach:
         arrays["nominal"] = reach_nominal(ctx, spec.start)
-    return TrialResult(index=spec.index, summary=trial.summary(), arrays=arrays)
+    return TrialResult(index=spec.index, summary=plant.summary(ctrl), arrays=arrays)

@@ -9,7 +9,7 @@ import numpy as np
 from pipeline import so3
 from pipeline.avoidance import Obstacle, modulate
 from pipeline.avoidance.cbf import cbf_filter
-from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.avoidance.modes import AvoidanceMode, sees_obstacle_velocity
 from pipeline.geometry.superquadric import Superquadric
 from pipeline.seds.model import SedsModel
 from pipeline.sim.control.params import ControlParams
@@ -52,9 +52,10 @@ def _obstacles(box: np.ndarray, c: ControlParams) -> list[Obstacle]:
 
 
 def _avoid(x: np.ndarray, f: np.ndarray, obstacles: list[Obstacle], c: ControlParams) -> np.ndarray:
+    dynamic = sees_obstacle_velocity(c.mode)
     if c.mode == AvoidanceMode.CBF:
-        return cbf_filter(x, f, obstacles, c.cbf_alpha, dynamic=True)
-    return modulate(x, f, obstacles, dynamic=c.mode == AvoidanceMode.DYNAMIC, slide=c.slide, backend="numpy")
+        return cbf_filter(x, f, obstacles, c.cbf_alpha, dynamic=dynamic)
+    return modulate(x, f, obstacles, dynamic=dynamic, slide=c.slide, backend="numpy")
 
 
 def _with_points(

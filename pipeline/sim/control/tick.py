@@ -30,7 +30,7 @@ import numpy as np
 from pipeline import so3
 from pipeline.avoidance.cbf import filter_kernel
 from pipeline.avoidance.kernels import modulate_point_kernel, scratch_size
-from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.avoidance.modes import AvoidanceMode, sees_obstacle_velocity
 from pipeline.seds.model import packed_layout
 from pipeline.sim.control.layout import O_AT, P_AT, ROW
 from pipeline.sim.wholearm import wholearm_qdot
@@ -43,7 +43,9 @@ S_MU = _SEDS.offset("mean")
 S_PREC = _SEDS.offset("precision")
 S_A = _SEDS.offset("A")
 S_B = _SEDS.offset("b")
-_NONE, _QUASI_STATIC, _CBF = AvoidanceMode.NONE, AvoidanceMode.QUASI_STATIC, AvoidanceMode.CBF
+_NONE, _CBF = AvoidanceMode.NONE, AvoidanceMode.CBF
+#: the mode rule shared with the numpy reference, compiled from the one definition
+_sees_velocity = numba.njit(inline="always")(sees_obstacle_velocity)
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -462,7 +464,7 @@ def _tick(x: np.ndarray, J: np.ndarray, q: np.ndarray, b: TickBuffers) -> None: 
     gbox = np.inf
     for i_box in range(nb):
         box = b.boxes[i_box]
-        _fill_box_row(box, P, mode != _QUASI_STATIC, rows, i_box)
+        _fill_box_row(box, P, _sees_velocity(mode), rows, i_box)
         if P[P_AT.speed_gain] > 0.0:  # speed-dependent margin: a faster box gets a larger envelope
             gain = 1.0 + P[P_AT.speed_gain] * math.sqrt(box[7] * box[7] + box[8] * box[8] + box[9] * box[9])
             for i in range(3):

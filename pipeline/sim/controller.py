@@ -1,0 +1,266 @@
+"""The dodge controller: what the robot's own computer runs, behind the interface of
+:mod:`pipeline.controller.api`.
+
+A :class:`Controller` owns, per tracked obstacle, the Kalman filter of the tracker's frames and
+its lag compensation (the estimate extrapolated from the frame's capture time to the control
+time), the arm's kinematics (its own ``MjData`` on the kinematic model, filled from each joint
+state: no plant state is read), the compiled 1 kHz tick (SEDS ``f`` → modulation / CBF → IK →
+whole-arm QP, :mod:`pipeline.sim.control.tick`) and the integration of the joint reference
+``q_ref += q̇ T``. The two hosts call the same methods: the in-process simulation
+(:mod:`pipeline.sim.trial`) at every control instant of the MuJoCo plant, and the ROS 2 node for
+every joint state it receives.
+
+One tick of :meth:`Controller.command` for a :class:`~pipeline.controller.api.JointState` at ``t``:
+
+1. forward kinematics at ``q`` (``mj_kinematics`` + ``mj_comPos``: body poses, joint axes,
+   the flange site and its Jacobian);
+2. each obstacle's state at ``t``: the filter's estimate at the capture time of its newest frame,
+   extrapolated to ``t`` at constant twist (``[sensing] predict``), or the frame itself when it
+   carries its twist (``[sensing] oracle``: a simulator's ground truth), or "at rest far away"
+   before the first frame (an object outside the tracked volume);
+3. the tick, then ``q_ref += q̇ T`` clipped to the joint range; the command is ``(q_ref, q̇)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.controller.api import JointCommand, JointState, TrackerFrame
+from pipeline.errors import DataError
+from pipeline.sim.control import B_LEN, O_AT
+from pipeline.sim.control.layout import B_AT
+from pipeline.sim.control.tick import arm_tick, boxes_tick
+from pipeline.sim.scene import advance_reference
+from pipeline.sim.tracking import BoxTracker, TrackerConfig, predict_state
+from pipeline.sim.wholearm import WI_SLACK
+
+__all__ = ["Controller", "ObstacleFilter", "chain_index", "tracker_config"]
+
+#: where an obstacle without any frame is taken to be: at rest, far from any arm [m]
+FAR_AWAY = (10.0, 10.0, 0.0)
+
+
+def chain_index(adr: np.ndarray) -> slice | np.ndarray:
+    """A slice for contiguous addresses (faster indexing), else the addresses."""
+    return slice(int(adr[0]), int(adr[0]) + len(adr)) if np.all(np.diff(adr) == 1) else adr
+
+
+def tracker_config(sensing: Any) -> TrackerConfig:
+    """The filter's :class:`~pipeline.sim.tracking.TrackerConfig` of a ``[sensing]`` config
+    (:class:`~pipeline.sim.config.SensingConfig`): its rate, latency and noise figures (the noise
+    floored at 1e-9 so that the filter's covariances stay positive definite)."""
+    return TrackerConfig(
+        rate_hz=sensing.rate,
+        latency_s=sensing.latency,
+        latency_jitter_s=sensing.latency_jitter,
+        position_noise_std=max(sensing.position_noise, 1e-9),
+        orientation_noise_std=max(math.radians(sensing.orientation_noise_deg), 1e-9),
+        dropout_probability=sensing.dropout,
+        accel_psd=sensing.accel_psd,
+        angular_accel_psd=sensing.angular_accel_psd,
+    )
+
+
+class ObstacleFilter:
+    """The Kalman filter of one tracked obstacle: :meth:`update` with each frame (capture order);
+    :attr:`state` (B_LEN,) ``[p, q (w x y z), v, ω]`` world frame, at :attr:`time` (the capture time
+    of the newest fused frame; −1 before the first). A frame older than the newest is refused
+    (:class:`~pipeline.errors.DataError`, the filter unchanged)."""
+
+    #: the filter's state order (p, v, q, ω) -> the controller's (p, q, v, ω)
+    _ORDER = np.array([0, 1, 2, 6, 7, 8, 9, 3, 4, 5, 10, 11, 12])
+
+    def __init__(self, config: TrackerConfig) -> None:
+        self._kf = BoxTracker(config)
+        self.state = np.zeros(B_LEN)
+        self.state[B_AT.q] = 1.0
+        self.time = -1.0
+
+    def update(self, stamp: float, position: np.ndarray, orientation: np.ndarray) -> None:
+        self._kf.update(stamp, position, orientation)
+        self.state[:] = self._kf.state()[self._ORDER]
+        self.time = float(self._kf.time)
+
+
+class _Tracked:
+    """One tracked obstacle of a :class:`Controller`: its filter, the state the tick reads, and the
+    newest frame's capture stamp."""
+
+    def __init__(self, config: TrackerConfig) -> None:
+        self.filter = ObstacleFilter(config)
+        self.state = np.zeros(B_LEN)  # the oracle's state, or "far away"
+        self.state[B_AT.q] = 1.0
+        self.state[B_AT.p : B_AT.p + 3] = FAR_AWAY
+        self.predicted = np.zeros(B_LEN)
+        self.truth = False  # frames carry their twist (the oracle)
+        self.stamp = -math.inf  # capture time of the newest frame
+
+
+class Controller:
+    """The dodge controller of one arm (module docstring), in one avoidance ``mode``.
+
+    ``prep``: the prepared inputs (:class:`pipeline.sim.context.Prepared`: kinematic model, packed
+    SEDS model, packed parameters per mode, obstacle rows, whole-arm arrays); ``sensing``: the
+    ``[sensing]`` config (filter noise, ``predict``); ``period`` [s]: the control period the
+    reference is integrated over; ``obstacles``: the tracked obstacles' names, in the order of
+    ``prep``'s obstacle rows (the boxes).
+    """
+
+    def __init__(
+        self,
+        prep: Any,
+        mode: AvoidanceMode,
+        sensing: Any,
+        period: float,
+        obstacles: tuple[str, ...] = ("box",),
+    ) -> None:
+        sc = prep.scene
+        self.mode = AvoidanceMode(mode)
+        self.period = float(period)
+        self._m = sc.model
+        self._d = mujoco.MjData(sc.model)
+        self._site = sc.site
+        self._qs, self._ds = chain_index(sc.qadr), chain_index(sc.dadr)
+        self._joints = tuple(sc.joint_names)
+        self._names = tuple(obstacles)
+        self._index = {n: k for k, n in enumerate(self._names)}
+        if len(self._index) != len(self._names):
+            raise DataError(f"obstacle names must be unique, got {list(self._names)}")
+        self._predict = bool(sensing.predict)
+        tc = tracker_config(sensing)
+        self._tracked = [_Tracked(tc) for _ in self._names]
+        self.estimates = np.zeros((len(self._names), B_LEN))
+        self._pts = [int(b) for b in prep.points]
+        n_pts = len(self._pts) if self.mode != AvoidanceMode.NONE else 0
+        buffers = prep.tick_buffers(self.mode, self.estimates, n_pts)
+        self._Xc, self._Jc, self.output = buffers.Xc, buffers.Jc, buffers.out
+        self._buffers = tuple(buffers)  # a plain tuple: numba's fast dispatch (see TickBuffers)
+        self._J = np.zeros((3, self._m.nv))
+        self._Jtmp = np.zeros((3, self._m.nv))
+        self._whole_arm = bool(prep.whole_arm)
+        if self._whole_arm:
+            arm = prep.arm_arrays(self._d)
+            self.arm_info, self.link_gamma = arm.info, arm.link_gamma  # the whole-arm QP's of the last tick
+            self._arm = tuple(arm)
+        self._q_lo = np.ascontiguousarray(sc.q_range[:, 0])
+        self._q_hi = np.ascontiguousarray(sc.q_range[:, 1])
+        self.q_ref: np.ndarray | None = None
+        self.ticks = 0
+        self.saturated_ticks = 0
+        self.relaxed_ticks = 0
+        self.saturated = False  # the last tick scaled q̇ down to the speed limits
+        self.rejected_frames = 0
+
+    # ---------------------------------------------------------------- the interface (api.py)
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return self._joints
+
+    @property
+    def obstacles(self) -> tuple[str, ...]:
+        return self._names
+
+    def tracker_frame(self, frame: TrackerFrame) -> None:
+        """Fuse one frame (module docstring, step 2); an unknown name, a frame older than the
+        obstacle's newest, or a non-finite one is refused with :class:`~pipeline.errors.DataError`
+        (counted in :attr:`rejected_frames`; the controller's state unchanged)."""
+        k = self._index.get(frame.name)
+        if k is None:
+            self.rejected_frames += 1
+            raise DataError(f"tracker frame of unknown obstacle {frame.name!r}; tracked: {list(self._names)}")
+        tr = self._tracked[k]
+        if not frame.stamp >= tr.stamp:  # NaN stamps fall here too
+            self.rejected_frames += 1
+            raise DataError(f"tracker frame of {frame.name!r} at {frame.stamp} is older than {tr.stamp}")
+        if frame.linear_velocity is not None and frame.angular_velocity is not None:
+            s = tr.state
+            s[B_AT.p : B_AT.p + 3] = frame.position
+            s[B_AT.q : B_AT.q + 4] = frame.orientation
+            s[B_AT.v : B_AT.v + 3] = frame.linear_velocity
+            s[B_AT.w : B_AT.w + 3] = frame.angular_velocity
+            tr.truth = True
+        else:
+            try:
+                tr.filter.update(frame.stamp, frame.position, frame.orientation)
+            except DataError:
+                self.rejected_frames += 1
+                raise
+        tr.stamp = frame.stamp
+
+    def set_target(self, position: np.ndarray) -> None:
+        raise DataError("moving the target is not supported by this controller yet")
+
+    def command(self, state: JointState) -> JointCommand:
+        """One control tick (module docstring) answering ``state``."""
+        qdot = self.tick(state.stamp, state.position)
+        assert self.q_ref is not None
+        return JointCommand(state.stamp, self.q_ref.copy(), qdot.copy())
+
+    def status(self) -> dict[str, float | int | str]:
+        newest = max((tr.stamp for tr in self._tracked), default=-math.inf)
+        return {
+            "mode": self.mode.label,
+            "ticks": self.ticks,
+            "saturated_ticks": self.saturated_ticks,
+            "relaxed_ticks": self.relaxed_ticks,
+            "rejected_frames": self.rejected_frames,
+            "newest_frame": newest if math.isfinite(newest) else -1.0,
+            "gamma_min": float(self.output[O_AT.gamma_box]),
+        }
+
+    # ---------------------------------------------------------------- the tick
+    def has_estimate(self, k: int) -> bool:
+        """Whether obstacle ``k`` has been seen (a frame fused)."""
+        return math.isfinite(self._tracked[k].stamp)
+
+    def _estimate(self, t: float, tr: _Tracked) -> np.ndarray:
+        if tr.truth or not math.isfinite(tr.stamp):
+            return tr.state
+        f = tr.filter
+        if self._predict:
+            predict_state(f.state, t - f.time, tr.predicted)
+            return tr.predicted
+        return f.state
+
+    def tick(self, t: float, q: np.ndarray) -> np.ndarray:
+        """The tick at time ``t`` [s] and joint positions ``q`` (7,): returns ``q̇`` (a view of
+        :attr:`output`) and advances :attr:`q_ref` (initialised to ``q`` on the first tick)."""
+        m, d = self._m, self._d
+        d.qpos[self._qs] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        for k, tr in enumerate(self._tracked):
+            self.estimates[k] = self._estimate(t, tr)
+        mujoco.mj_jacSite(m, d, self._J, None, self._site)
+        for c in range(self._Xc.shape[0]):
+            b = self._pts[c]
+            self._Xc[c] = d.xpos[b]
+            mujoco.mj_jacBody(m, d, self._Jtmp, None, b)
+            self._Jc[c] = self._Jtmp[:, self._ds]
+        out = self.output
+        x, J, qk = d.site_xpos[self._site], self._J[:, self._ds], d.qpos[self._qs]
+        if self._whole_arm:
+            arm_tick(x, J, qk, self._buffers, self._arm)
+            if self.arm_info[WI_SLACK] > 1e-9:
+                self.relaxed_ticks += 1
+        else:
+            boxes_tick(x, J, qk, self._buffers)
+        qdot = out[O_AT.qdot : O_AT.qdot + 7]
+        self.saturated = bool(out[O_AT.ratio] > 1.0)
+        if self.saturated:
+            self.saturated_ticks += 1
+        if self.q_ref is None:
+            self.q_ref = np.array(q, dtype=float)
+        advance_reference(self.q_ref, qdot, self.period, self._q_lo, self._q_hi)
+        self.ticks += 1
+        return qdot
+
+    @property
+    def flange(self) -> np.ndarray:
+        """The flange (end-effector site) position (3,) [m] at the last tick's joint state."""
+        return self._d.site_xpos[self._site]
