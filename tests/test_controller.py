@@ -85,3 +85,36 @@ def test_bad_frames_are_refused_and_counted(ctx: TrialContext) -> None:
 
 def ctx_q(ctrl) -> np.ndarray:  # type: ignore[no-untyped-def]
     return np.zeros(len(ctrl.joints))
+
+
+def _resting_trial(ctx: TrialContext, distance: float, heading: float, seconds: float):  # type: ignore[no-untyped-def]
+    from pipeline.sim.spec import TrialSpec
+    from pipeline.sim.trial import run_in_process
+
+    spec = TrialSpec(
+        index=0, seed=3, avoidance=AvoidanceMode.DYNAMIC, box_speed=0.0, box_spin_deg=0.0,
+        heading_deg=heading, launch_distance=distance, aim_dx=0.0, aim_dy=0.0, yaw_deg=30.0,
+        duration=seconds, max_duration=seconds,
+    )  # fmt: skip
+    prep = prepare(ctx)
+    plant = Plant(spec, ctx.config, prep)
+    ctrl = trial_controller(spec, ctx.config, prep, plant)
+    run_in_process(plant, ctrl)
+    return plant, ctrl
+
+
+# headings that keep the resting box on the table (x in [-0.8, 1.6] m, y in [-1.2, 1.2] m)
+@pytest.mark.parametrize(("distance", "heading"), [(0.5, -90.0), (1.0, 180.0), (1.5, -42.0)])
+def test_a_resting_box_neither_stalls_nor_shakes_the_arm(
+    ctx: TrialContext, distance: float, heading: float
+) -> None:
+    """A box resting 0.5–1.5 m away, tracked all the time with the default noise: the flange
+    stays within 5 mm of its target (the filter's noisy twist of a resting box is not a motion)."""
+    plant, ctrl = _resting_trial(ctx, distance, heading, 10.0)
+    assert plant.step * plant.dt >= 10.0 - 1e-9
+    box = plant.d.qpos[plant.sc.box_qadr : plant.sc.box_qadr + 3]
+    assert box[2] > 0.0  # still on the table
+    assert np.linalg.norm(box[:2] - plant.prep.target[:2]) == pytest.approx(distance, abs=0.01)
+    assert ctrl.has_estimate(0) and ctrl.status()["at_rest"] == 1
+    assert plant.max_dev < 0.005, plant.max_dev
+    assert not plant.any_contact

@@ -206,11 +206,14 @@ def run_campaign(
     address: str | None = None,
     on_trial: Callable[[Path, TrialResult], None] | None = None,
     run_info: dict[str, Any] | None = None,
+    runner: Callable[[Sequence[TrialSpec]], Iterable[TrialResult]] | None = None,
 ) -> dict[str, Any]:
     """Run the trials of one mode into ``run_dir`` (resume: finished trials are kept).
 
     Writes ``run.json`` first, each trial as it finishes (then calls ``on_trial(npz, result)``),
-    ``metrics.json`` last; returns the metrics.
+    ``metrics.json`` last; returns the metrics. ``runner``: how the trials still to do are run
+    (default: :func:`execute` on ``backend``; software in the loop passes its own,
+    :func:`pipeline.sil.campaign.sil_trials`).
     """
     modes = {s.avoidance for s in specs}
     if len(modes) > 1:
@@ -233,7 +236,12 @@ def run_campaign(
     total, done = len(specs), len(specs) - len(todo)
     if progress:
         progress(done, total, mode)
-    for res in execute(todo, context, workers=workers, backend=backend, address=address):
+    results = (
+        runner(todo)
+        if runner is not None
+        else execute(todo, context, workers=workers, backend=backend, address=address)
+    )
+    for res in results:
         path = write_trial(folder.path, res)
         if on_trial:
             on_trial(path, res)

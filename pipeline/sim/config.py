@@ -143,6 +143,13 @@ class SensingConfig:
     rotation vector; ``dropout``: probability a frame is lost; ``accel_psd`` [m²/s³] and
     ``angular_accel_psd`` [rad²/s³]: the filter's process noise; ``oracle``: the controller sees
     the true box state; ``predict``: extrapolate the estimate to the control time (lag compensation).
+
+    An object at rest is taken at rest: when its frames of the last ``rest_window`` [s] (spanning
+    at least ``rest_min_span`` [s]) all lie within ``rest_tolerance`` [m] of their mean and within
+    ``rest_angle_deg`` [deg] of the newest orientation, the controller uses the filter's pose with zero twist (the filter's velocity
+    estimate of a resting object is noise, and the modulation multiplies its angular part by the
+    lever arm: without this a box resting 1 m away kept the arm centimetres off its target).
+    ``rest_window = 0`` turns it off.
     """
 
     rate: float = bounded(240.0, ge=1, le=10000, unit="Hz")
@@ -155,6 +162,10 @@ class SensingConfig:
     angular_accel_psd: float = bounded(1000.0, gt=0, unit="rad²/s³")
     oracle: bool = False
     predict: bool = True
+    rest_window: float = bounded(0.25, ge=0, le=10, unit="s")
+    rest_tolerance: float = bounded(0.005, ge=0, le=1, unit="m")
+    rest_angle_deg: float = bounded(5.0, ge=0, le=180, unit="deg")
+    rest_min_span: float = bounded(0.025, ge=0, le=10, unit="s")
 
     def __post_init__(self) -> None:
         check_bounds(self, "sensing")

@@ -24,6 +24,7 @@ One tick of :meth:`Controller.command` for a :class:`~pipeline.controller.api.Jo
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import mujoco
@@ -39,7 +40,7 @@ from pipeline.sim.scene import advance_reference
 from pipeline.sim.tracking import BoxTracker, TrackerConfig, predict_state
 from pipeline.sim.wholearm import WI_SLACK
 
-__all__ = ["Controller", "ObstacleFilter", "chain_index", "tracker_config"]
+__all__ = ["Controller", "ObstacleFilter", "RestDetector", "chain_index", "tracker_config"]
 
 #: where an obstacle without any frame is taken to be: at rest, far from any arm [m]
 FAR_AWAY = (10.0, 10.0, 0.0)
@@ -87,18 +88,61 @@ class ObstacleFilter:
         self.time = float(self._kf.time)
 
 
-class _Tracked:
-    """One tracked obstacle of a :class:`Controller`: its filter, the state the tick reads, and the
-    newest frame's capture stamp."""
+class RestDetector:
+    """Whether a tracked object is at rest, from its raw frames (``[sensing] rest_*``): every frame
+    of the last ``window`` [s] within ``tolerance`` [m] of their mean position and within ``angle``
+    [rad] of the newest orientation, the frames spanning at least ``min_span`` [s]. A moving
+    object (any of the scenarios' launched boxes: ≥ 0.6 m/s) leaves the tolerance within a few
+    frames."""
 
-    def __init__(self, config: TrackerConfig) -> None:
+    def __init__(self, window: float, tolerance: float, angle: float, min_span: float) -> None:
+        self.window = float(window)
+        self.min_span = min(float(min_span), self.window)
+        self.tolerance = float(tolerance)
+        self.cos_half = math.cos(0.5 * float(angle))
+        self._t: deque[float] = deque()
+        self._p: deque[np.ndarray] = deque()
+        self._q: deque[np.ndarray] = deque()
+        self.at_rest = False
+
+    def add(self, stamp: float, position: np.ndarray, orientation: np.ndarray) -> bool:
+        if self.window <= 0.0:
+            return False
+        t, p, q = self._t, self._p, self._q
+        t.append(float(stamp))
+        p.append(np.array(position, dtype=float))
+        q.append(np.array(orientation, dtype=float))
+        while t and t[0] < stamp - self.window:
+            t.popleft()
+            p.popleft()
+            q.popleft()
+        self.at_rest = False
+        if t[-1] - t[0] < self.min_span:
+            return False
+        if float(np.max(np.abs(p[-1] - p[0]))) > 2.0 * self.tolerance:  # moving: the cheap test first
+            return False
+        P = np.array(p)
+        if float(np.max(np.linalg.norm(P - P.mean(axis=0), axis=1))) > self.tolerance:
+            return False
+        if float(np.min(np.abs(np.array(q) @ q[-1]))) < self.cos_half:
+            return False
+        self.at_rest = True
+        return True
+
+
+class _Tracked:
+    """One tracked obstacle of a :class:`Controller`: its filter, the state the tick reads, the
+    newest frame's capture stamp and its rest detector."""
+
+    def __init__(self, config: TrackerConfig, rest: RestDetector) -> None:
         self.filter = ObstacleFilter(config)
-        self.state = np.zeros(B_LEN)  # the oracle's state, or "far away"
+        self.state = np.zeros(B_LEN)  # the oracle's state, or "far away", or at rest
         self.state[B_AT.q] = 1.0
         self.state[B_AT.p : B_AT.p + 3] = FAR_AWAY
         self.predicted = np.zeros(B_LEN)
         self.truth = False  # frames carry their twist (the oracle)
         self.stamp = -math.inf  # capture time of the newest frame
+        self.rest = rest
 
 
 class Controller:
@@ -133,7 +177,18 @@ class Controller:
             raise DataError(f"obstacle names must be unique, got {list(self._names)}")
         self._predict = bool(sensing.predict)
         tc = tracker_config(sensing)
-        self._tracked = [_Tracked(tc) for _ in self._names]
+        self._tracked = [
+            _Tracked(
+                tc,
+                RestDetector(
+                    sensing.rest_window,
+                    sensing.rest_tolerance,
+                    math.radians(sensing.rest_angle_deg),
+                    sensing.rest_min_span,
+                ),
+            )
+            for _ in self._names
+        ]
         self.estimates = np.zeros((len(self._names), B_LEN))
         self._pts = [int(b) for b in prep.points]
         n_pts = len(self._pts) if self.mode != AvoidanceMode.NONE else 0
@@ -190,6 +245,7 @@ class Controller:
             except DataError:
                 self.rejected_frames += 1
                 raise
+            tr.rest.add(frame.stamp, frame.position, frame.orientation)
         tr.stamp = frame.stamp
 
     def set_target(self, position: np.ndarray) -> None:
@@ -211,6 +267,7 @@ class Controller:
             "rejected_frames": self.rejected_frames,
             "newest_frame": newest if math.isfinite(newest) else -1.0,
             "gamma_min": float(self.output[O_AT.gamma_box]),
+            "at_rest": sum(tr.rest.at_rest for tr in self._tracked),
         }
 
     # ---------------------------------------------------------------- the tick
@@ -222,6 +279,13 @@ class Controller:
         if tr.truth or not math.isfinite(tr.stamp):
             return tr.state
         f = tr.filter
+        if tr.rest.at_rest:  # the filter's pose, no twist
+            s = tr.state
+            s[B_AT.p : B_AT.p + 3] = f.state[B_AT.p : B_AT.p + 3]
+            s[B_AT.q : B_AT.q + 4] = f.state[B_AT.q : B_AT.q + 4]
+            s[B_AT.v : B_AT.v + 3] = 0.0
+            s[B_AT.w : B_AT.w + 3] = 0.0
+            return s
         if self._predict:
             predict_state(f.state, t - f.time, tr.predicted)
             return tr.predicted

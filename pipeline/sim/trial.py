@@ -29,6 +29,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import Prepared, TrialContext, prepare
@@ -48,6 +49,8 @@ __all__ = [
     "TrialContext",
     "TrialResult",
     "box_envelope",
+    "build_controller",
+    "control_period",
     "prepare",
     "run_in_process",
     "simulate_trial",
@@ -166,7 +169,7 @@ class Plant:
         m = self.m = sc.model
         self.d = mujoco.MjData(m)
         self.dt = m.opt.timestep
-        self.ctrl_every = round(1.0 / (cfg.control.rate * self.dt))
+        self.ctrl_every = round(1.0 / (cfg.control.rate * self.dt))  # control_period() in steps
         self.qs, self.ds = chain_index(sc.qadr), chain_index(sc.dadr)
         self.ap = slice(int(sc.act_pos[0]), int(sc.act_pos[0]) + 7)
         self.av = slice(int(sc.act_vel[0]), int(sc.act_vel[0]) + 7)
@@ -402,10 +405,25 @@ class Plant:
         return arrays
 
 
+def control_period(cfg: DodgeConfig, timestep: float) -> float:
+    """The control period [s]: ``[control] rate`` rounded to a whole number of physics steps."""
+    return round(1.0 / (cfg.control.rate * timestep)) * timestep
+
+
 def trial_controller(spec: TrialSpec, cfg: DodgeConfig, prep: Prepared, plant: Plant) -> Controller:
     """The controller of a trial: ``spec``'s mode, the config's sensing, the plant's control
     period and tracked boxes."""
     return Controller(prep, spec.avoidance, cfg.sensing, plant.ctrl_every * plant.dt, plant.obstacle_names)
+
+
+def build_controller(
+    ctx: TrialContext, mode: AvoidanceMode, obstacles: tuple[str, ...] = ("box",)
+) -> Controller:
+    """The controller a deployment runs (``pipeline serve``): the same one a trial of ``ctx`` in
+    ``mode`` builds, tracking ``obstacles`` (each with the envelope of ``ctx``)."""
+    prep = prepare(ctx, n_boxes=len(obstacles))
+    period = control_period(ctx.config, prep.scene.model.opt.timestep)
+    return Controller(prep, AvoidanceMode.parse(mode), ctx.config.sensing, period, tuple(obstacles))
 
 
 def run_in_process(plant: Plant, ctrl: Any) -> None:
