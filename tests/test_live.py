@@ -359,3 +359,26 @@ def test_offer_benchmark_runs(lwr4: mujoco.MjModel) -> None:
         view.close()
     assert r["n"] == 2000 and 1 <= r["kept"] <= 2000
     assert r["p50_us"] <= r["p99_us"] <= r["max_us"]
+
+
+def test_envelope_is_the_avoidance_gamma() -> None:
+    """The mesh of an obstacle's view lies on Γ = 1 of the avoidance package's own Γ (η-scaled),
+    posed by the obstacle's Γ frame (centre, rotation) as the live view's transform poses it."""
+    from pipeline.avoidance.obstacle import Obstacle
+    from pipeline.geometry.superquadric import Superquadric
+
+    q = np.array([np.cos(0.3), 0.2, -0.4, np.sin(0.3)])
+    q /= np.linalg.norm(q)
+    ob = Obstacle(
+        shape=Superquadric(half_axes=(0.12, 0.08, 0.05), powers=(4, 6, 2)),
+        position=(0.5, -0.1, 0.3),
+        orientation=tuple(q),
+        safety_factor=(1.2, 1.1, 1.3),
+    )
+    view = ObstacleView.from_obstacle("box", ob, size=(0.2, 0.1, 0.08))
+    assert view.as_dict()["eta"] == pytest.approx([1.2, 1.1, 1.3])
+    V, _ = envelope_mesh(view.half_axes, view.powers, view.eta)
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, q)
+    world = V @ R.reshape(3, 3).T + np.array([0.5, -0.1, 0.3])
+    np.testing.assert_allclose(ob.gamma(world), 1.0, atol=1e-9)

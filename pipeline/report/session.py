@@ -258,7 +258,7 @@ def session_metrics(s: Session) -> dict[str, Any]:
                 _, g = gamma_at_flange(s, name, envs[name])
                 row["min_gamma"] = float(g.min()) if len(g) else None
         obst[name] = row
-    clear = {}
+    clear: dict[str, float] = {}
     for _t, vals in s.plots.get("live/clearance", []):
         for k2, v in vals.items():
             if v is not None:

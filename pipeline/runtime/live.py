@@ -63,6 +63,7 @@ __all__ = [
     "LiveSnapshot",
     "LiveView",
     "benchmark_offer",
+    "describe",
 ]
 
 #: the interpreter's switch interval [s] recommended to a host with a 1 ms period
@@ -347,16 +348,13 @@ class LiveView:
             self._scene_due = False
             self._scene_sent_ns = now
             self._send_scene(now)
-        last = None
         while self._queue:
             try:
                 t_ns, snap = self._queue.popleft()
             except IndexError:
                 break
             self._send(t_ns, snap)
-            last = snap
             time.sleep(0)  # give the interpreter lock back to the host between frames
-        del last
 
     def scene(self, ns: int = 0) -> SceneUpdate:
         """The static scene: every collision geom of the robot and the world, every obstacle and

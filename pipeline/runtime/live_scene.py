@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -221,7 +222,7 @@ def geom_entity(view: GeomView, ts: Timestamp, prefix: str = "geom") -> SceneEnt
     s = view.size
     c = color(view.rgba)
     p = pose(view.pos, view.quat)
-    kw: dict[str, list] = {}
+    kw: dict[str, Any] = {}
     k = view.kind
     if k == int(_G.mjGEOM_BOX):
         kw["cubes"] = [CubePrimitive(pose=p, size=Vector3(x=2 * s[0], y=2 * s[1], z=2 * s[2]), color=c)]
@@ -281,6 +282,25 @@ class ObstacleView:
                 f"obstacle {self.name!r}: need half axes > 0 [m], η >= 1 and even powers >= 2, "
                 f"got a={a.tolist()}, η={e.tolist()}, p={p.tolist()}"
             )
+
+    @classmethod
+    def from_obstacle(cls, name: str, obstacle: Any, size: Sequence[float] | None = None) -> ObstacleView:
+        """The view of a 3D :class:`pipeline.avoidance.obstacle.Obstacle` (its shape's half axes and
+        powers, its per-axis η); ``size``: the box's edge lengths [m], if it is to be drawn."""
+        a = tuple(float(v) for v in obstacle.shape.half_axes)
+        p = tuple(int(v) for v in obstacle.shape.powers)
+        e = tuple(float(v) for v in np.broadcast_to(np.asarray(obstacle.eta, dtype=float), (3,)))
+        return cls(name, a, p, e, None if size is None else tuple(float(v) for v in size))  # type: ignore[arg-type]
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON of the envelope (``half_axes``, ``powers``, ``eta``, ``size``): the form
+        :class:`~pipeline.runtime.session.SessionRecorder` keeps in its metadata."""
+        return {
+            "half_axes": [float(v) for v in self.half_axes],
+            "powers": [int(v) for v in self.powers],
+            "eta": [float(v) for v in self.eta],
+            "size": None if self.size is None else [float(v) for v in self.size],
+        }
 
 
 def envelope_mesh(
