@@ -382,3 +382,60 @@ def test_envelope_is_the_avoidance_gamma() -> None:
     mujoco.mju_quat2Mat(R, q)
     world = V @ R.reshape(3, 3).T + np.array([0.5, -0.1, 0.3])
     np.testing.assert_allclose(ob.gamma(world), 1.0, atol=1e-9)
+
+
+def test_body_poses_from_mjdata_into_a_recording(tmp_path: Any) -> None:
+    """A plant's snapshot (``MjData.xpos``/``xquat`` of a whole scene, boxes included) logged with
+    no server into an MCAP writer on the view's context: the transforms are the arm's bodies only,
+    at the data's poses, and the trail follows the flange site."""
+    import foxglove
+    from mcap.reader import make_reader
+
+    m = mujoco.MjModel.from_xml_string(KINDS_XML)
+    d = mujoco.MjData(m)
+    ctx = foxglove.Context()
+    path = tmp_path / "view.mcap"
+    writer = foxglove.open_mcap(path, context=ctx)
+    view = LiveView(m, port=None, context=ctx, site="tip", rate_hz=120)
+    sent = []
+    try:
+        for i in range(40):
+            d.qpos[:3] = [0.02 * i, -0.01 * i, 0.001 * i]
+            mujoco.mj_kinematics(m, d)
+            if view.offer(LiveSnapshot(i * 1e-2, xpos=d.xpos, xquat=d.xquat)):
+                sent.append((np.array(d.xpos), np.array(d.xquat), np.array(d.site_xpos[0])))
+            time.sleep(0.01)
+    finally:
+        view.close()
+        writer.close()
+    assert not view.errors, view.errors
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        rows = {}
+        for schema, channel, message in reader.iter_messages(topics=["live/tf", "live/motion"]):
+            dec = _Decoder(
+                [
+                    {
+                        "id": 0,
+                        "encoding": "protobuf",
+                        "schemaName": schema.name,
+                        "schema": base64.b64encode(schema.data),
+                    }
+                ]
+            )
+            rows.setdefault(channel.topic, []).append(dec.decode(0, message.data))
+    assert len(rows["live/tf"]) == len(sent) >= 5
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
+    for tf, (xpos, xquat, _) in zip(rows["live/tf"], sent, strict=True):
+        frames = {t.child_frame_id: t for t in tf.transforms}
+        assert set(frames) == {"base", "l1", "l2", "l3"}  # not "thrown", the free box
+        for name, t in frames.items():
+            b = names.index(name)
+            np.testing.assert_allclose(
+                [t.translation.x, t.translation.y, t.translation.z], xpos[b], atol=1e-12
+            )
+            np.testing.assert_allclose(
+                [t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z], xquat[b], atol=1e-12
+            )
+    trail = {e.id: e for e in rows["live/motion"][-1].entities}["trail"].lines[0].points
+    np.testing.assert_allclose([[p.x, p.y, p.z] for p in trail], [s[2] for s in sent], atol=1e-12)

@@ -206,7 +206,6 @@ class LiveView:
         self.errors: list[str] = []
         self._scene_due = True
         self._scene_sent_ns = 0
-        self._scene_bytes: bytes | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
 
@@ -245,6 +244,8 @@ class LiveView:
             context=ctx,
             schema={"title": "dodge.Timing", "type": "object", "properties": props},
         )
+        # built and encoded here, before the host's loop runs (thousands of points: milliseconds)
+        self._scene_bytes = self.scene(time.time_ns()).encode()
         self.server: Any = None
         if port is not None:
             try:
@@ -366,8 +367,6 @@ class LiveView:
         return SceneUpdate(entities=ents)
 
     def _send_scene(self, ns: int) -> None:
-        if self._scene_bytes is None:
-            self._scene_bytes = self.scene(ns).encode()
         self._ch_scene.log(self._scene_bytes, log_time=ns)
         self.sent += 1
 
