@@ -294,8 +294,11 @@ def test_session_page_in_chromium(tmp_path: Path, arm: tuple[mujoco.MjModel, tup
     assert m["watchdog_events"] == 2
     assert m["obstacles"]["box"]["samples"] == N // 4 and m["obstacles"]["box"]["min_gamma"] > 1
     assert set(m["min_clearance_m"]) and all(v == pytest.approx(0.3) for v in m["min_clearance_m"].values())
-    res = load_page(out, timeout=60)
+    shapes = "JSON.stringify(document.getElementById('fig-timeline').layout.shapes.map(s => s.type))"
+    res = load_page(out, timeout=60, script=shapes)
     assert res.ready == "1", res.errors
+    # the dodge shaded, the watchdog's trip and its return marked
+    assert json.loads(res.script_result) == ["rect", "line", "line"]
     assert res.errors == [] and res.requests == []
     drawn = {t["id"]: t["n"] for t in res.dom["traces"]}
     assert set(drawn) == {f"fig-{k}" for k in ("timeline", "gamma", "clearance", "top", "latency", "period")}
