@@ -304,3 +304,15 @@ def test_session_page_in_chromium(tmp_path: Path, arm: tuple[mujoco.MjModel, tup
     assert set(drawn) == {f"fig-{k}" for k in ("timeline", "gamma", "clearance", "top", "latency", "period")}
     assert drawn["fig-timeline"] == 3 + 3 * len(ENV)
     assert all(n >= 1 for n in drawn.values())
+
+
+def test_report_refuses_what_is_not_a_session(tmp_path: Path) -> None:
+    bad = tmp_path / "junk.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)
+    with pytest.raises(DataError, match="junk.mcap"):
+        session_report(bad, tmp_path / "junk.html")
+    empty = tmp_path / "empty.mcap"
+    SessionRecorder(empty, joints=("a",)).close()
+    with pytest.raises(DataError, match="no joint_states"):
+        session_report(empty, tmp_path / "empty.html")
+    assert not (tmp_path / "junk.html").exists() and not (tmp_path / "empty.html").exists()
