@@ -210,13 +210,6 @@ def test_ingest_reads_the_flange_path(tmp_path: Path, arm: tuple[mujoco.MjModel,
     assert (tmp_path / "demos.npz").is_file()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=DataError,
-    reason="pipeline.ingest reads any MCAP with a CDR channel through rosbags' AnyReader, whose MCAP "
-    "storage decodes every schema as UTF-8 ros2msg/idl and fails on the live view's protobuf/jsonschema "
-    "channels; ingest would need to read a mixed MCAP's CDR channels with mcap + mcap_ros2",
-)
 def test_ingest_reads_the_flange_path_beside_the_live_view(
     tmp_path: Path, arm: tuple[mujoco.MjModel, tuple[str, ...]]
 ) -> None:

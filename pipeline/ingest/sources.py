@@ -319,6 +319,9 @@ def read_mcap(path: Path, topic: str | None, frame: str | None) -> Stream:
             if summary is None:
                 raise DataError(f"{path}: MCAP file without a summary section (truncated or unfinished?)")
             encodings = {ch.message_encoding for ch in summary.channels.values()}
+            mixed = "cdr" in encodings and len(encodings) > 1  # e.g. a served session with its live view
+            if mixed:
+                return _read_mixed_mcap(path, fh, summary, topic, frame)
             if profile == "ros2" or "cdr" in encodings:
                 is_ros2 = True
             else:
@@ -343,6 +346,31 @@ def read_mcap(path: Path, topic: str | None, frame: str | None) -> Stream:
     if is_ros2:
         return read_rosbags(path, topic, frame)
     msgtype = topics[name][0]
+    return _rows_to_stream(path, name, msgtype, rows, frame)
+
+
+def _read_mixed_mcap(path: Path, fh: Any, summary: Any, topic: str | None, frame: str | None) -> Stream:
+    """The ROS 2 (CDR) channels of an MCAP that also holds channels of other encodings (a served
+    session recorded with its live view's protobuf/JSON channels, which rosbags cannot read):
+    decoded with ``mcap_ros2`` from the schemas in the file."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    counts = summary.statistics.channel_message_counts if summary.statistics else {}
+    topics: dict[str, tuple[str, int]] = {}
+    for cid, ch in summary.channels.items():
+        schema = summary.schemas.get(ch.schema_id)
+        if ch.message_encoding != "cdr" or schema is None:
+            continue
+        n = counts.get(cid, 0) + (topics[ch.topic][1] if ch.topic in topics else 0)
+        topics[ch.topic] = (schema.name, n)
+    name = choose_topic(path, topics, topic, ROS_TYPES)
+    msgtype = topics[name][0]
+    rows: list[tuple[str, int, int, float, float, float]] = []
+    fh.seek(0)
+    decoding = make_reader(fh, decoder_factories=[DecoderFactory()])
+    for _, _, message, decoded in decoding.iter_decoded_messages(topics=[name]):
+        rows.extend((c, st, message.log_time, *pos) for c, st, pos in _ros_positions(decoded, msgtype))
     return _rows_to_stream(path, name, msgtype, rows, frame)
 
 
