@@ -1,0 +1,286 @@
+"""DDS transport with ROS 2's names (Eclipse Cyclone DDS, the python binding ``cyclonedds``).
+
+What a ROS 2 process on ``rmw_cyclonedds_cpp`` (or any DDS rmw) expects, and what this module does:
+
+- topic ``rt/<fully qualified topic without the leading slash>`` (``rt/ns/joint_states``);
+- type name ``<pkg>::msg::dds_::<Type>_`` with the ROS message's fields in order, final
+  extensibility, XCDR1 data representation (``cyclonedds.idl.IdlStruct`` declarations below:
+  Time, Header, JointState, Point, Quaternion, Pose, PoseStamped, KeyValue, DiagnosticStatus,
+  DiagnosticArray; their serialized bytes are identical to rosbags' CDR, header included, which a
+  test checks);
+- QoS reliable, volatile, keep last ``depth`` (ROS 2's default profile), and the endpoint's user
+  data ``typehash=<RIHS01 hash>;`` as rmw_dds_common writes it since Iron.
+
+Payloads cross this module as CDR bytes, like the other transports: a published payload is parsed
+into the IDL sample (``Type.deserialize``) and written; a received sample is serialized back to
+bytes for the subscriber (a few tens of µs each way for a 7-joint state).
+
+The domain is created with a Cyclone DDS XML configuration: by default only the network
+``interface`` (``127.0.0.1`` for tests and a single machine), multicast off, unicast discovery of
+``peers``; ``config`` replaces it with a user's XML.
+"""
+
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from xml.sax.saxutils import quoteattr
+
+import cyclonedds.idl.types as t
+from cyclonedds.core import DDSException, Listener, Policy, Qos
+from cyclonedds.domain import Domain, DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+from pipeline.errors import ConfigError
+from pipeline.runtime import messages
+from pipeline.runtime.transport import Callback, Publisher, Received, Subscription, Transport, safe_call
+
+__all__ = ["IDL_TYPES", "DdsTransport", "dds_config", "dds_topic"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: t.int32 = 0
+    nanosec: t.uint32 = 0
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time = field(default_factory=Time)
+    frame_id: str = ""
+
+
+@dataclass
+class JointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
+    header: Header = field(default_factory=Header)
+    name: t.sequence[str] = field(default_factory=list)
+    position: t.sequence[t.float64] = field(default_factory=list)
+    velocity: t.sequence[t.float64] = field(default_factory=list)
+    effort: t.sequence[t.float64] = field(default_factory=list)
+
+
+@dataclass
+class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+    x: t.float64 = 0.0
+    y: t.float64 = 0.0
+    z: t.float64 = 0.0
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: t.float64 = 0.0
+    y: t.float64 = 0.0
+    z: t.float64 = 0.0
+    w: t.float64 = 1.0
+
+
+@dataclass
+class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
+    position: Point = field(default_factory=Point)
+    orientation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    header: Header = field(default_factory=Header)
+    pose: Pose = field(default_factory=Pose)
+
+
+@dataclass
+class KeyValue(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str = ""
+    value: str = ""
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: t.byte = 0
+    name: str = ""
+    message: str = ""
+    hardware_id: str = ""
+    values: t.sequence[KeyValue] = field(default_factory=list)
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header = field(default_factory=Header)
+    status: t.sequence[DiagnosticStatus] = field(default_factory=list)
+
+
+#: ROS 2 type name -> its IDL struct.
+IDL_TYPES: dict[str, type[IdlStruct]] = {
+    messages.JOINT_STATE: JointState,
+    messages.POSE_STAMPED: PoseStamped,
+    messages.DIAGNOSTIC_ARRAY: DiagnosticArray,
+}
+
+
+def dds_topic(topic: str) -> str:
+    """ROS 2's DDS topic name of fully qualified ``topic``: ``/ns/joint_states`` -> ``rt/ns/joint_states``."""
+    return "rt/" + topic.strip("/")
+
+
+def dds_config(interface: str = "127.0.0.1", peers: Sequence[str] = ("127.0.0.1",), max_participants: int = 32) -> str:
+    """A Cyclone DDS XML configuration: one network interface, no multicast, unicast discovery of
+    ``peers`` (participant indices found automatically, up to ``max_participants`` per machine)."""
+    peer_xml = "".join(f"<Peer address={quoteattr(p)}/>" for p in peers)
+    return (
+        '<CycloneDDS><Domain Id="any"><General><Interfaces>'
+        f"<NetworkInterface address={quoteattr(interface)}/></Interfaces>"
+        "<AllowMulticast>false</AllowMulticast></General>"
+        f"<Discovery><Peers>{peer_xml}</Peers><ParticipantIndex>auto</ParticipantIndex>"
+        f"<MaxAutoParticipantIndex>{max_participants}</MaxAutoParticipantIndex></Discovery>"
+        "</Domain></CycloneDDS>"
+    )
+
+
+def _qos(msgtype: str, depth: int) -> Qos:
+    return Qos(
+        Policy.Reliability.Reliable(duration(milliseconds=100)),
+        Policy.Durability.Volatile,
+        Policy.History.KeepLast(depth),
+        Policy.DataRepresentation(use_cdrv0_representation=True),
+        Policy.Userdata(f"typehash={messages.type_hash(msgtype)};".encode()),
+    )
+
+
+class _DdsPublisher(Publisher):
+    def __init__(self, transport: "DdsTransport", topic: str, msgtype: str, depth: int) -> None:
+        self.topic, self.msgtype = topic, msgtype
+        self.cls = transport._idl(msgtype)
+        self._writer = DataWriter(transport.participant, transport._topic(topic, msgtype), _qos(msgtype, depth))
+        self._lock = threading.Lock()
+
+    def publish(self, payload: bytes | bytearray | memoryview | object) -> None:
+        data = self._bytes(payload)
+        try:
+            sample = self.cls.deserialize(data)
+        except Exception as e:  # the IDL parser raises assorted errors on bytes that are not the type
+            raise messages.MessageError("malformed", f"{self.topic}: payload is not a {self.msgtype}: {e}") from None
+        with self._lock:
+            self._writer.write(sample)
+
+
+class _DdsSubscription(Subscription):
+    def __init__(self, transport: "DdsTransport", topic: str, msgtype: str, callback: Callback, depth: int) -> None:
+        self.topic, self.msgtype = topic, msgtype
+        self._callback = callback
+        self._closed = False
+        self._reader = DataReader(
+            transport.participant,
+            transport._topic(topic, msgtype),
+            _qos(msgtype, depth),
+            listener=Listener(on_data_available=self._on_data),
+        )
+
+    def _on_data(self, reader: DataReader) -> None:
+        arrival = time.monotonic()
+        if self._closed:
+            return
+        try:
+            samples = reader.take(64)
+        except DDSException as e:
+            log.warning("%s: take failed: %s", self.topic, e)
+            return
+        for s in samples:
+            info = getattr(s, "sample_info", None)
+            if info is not None and not info.valid_data:
+                continue
+            stamp = int(info.source_timestamp) if info is not None else None
+            safe_call(self._callback, Received(s.serialize(), arrival, None, None, stamp, None), self.topic)
+
+    def close(self) -> None:
+        self._closed = True
+        self._reader.set_listener(None)
+
+
+_DOMAINS: dict[int, tuple[Domain, str]] = {}
+_DOMAINS_LOCK = threading.Lock()
+
+
+def _domain(domain: int, xml: str) -> Domain:
+    """The process's one Cyclone DDS domain object of id ``domain`` (a domain is configured once
+    per process; a second transport on it must ask for the same configuration)."""
+    with _DOMAINS_LOCK:
+        if domain in _DOMAINS:
+            dom, known = _DOMAINS[domain]
+            if known != xml:
+                raise ConfigError(f"cyclonedds: domain {domain} is already configured differently in this process")
+            return dom
+        dom = Domain(domain, config=xml)
+        _DOMAINS[domain] = (dom, xml)
+        return dom
+
+
+class DdsTransport(Transport):
+    """A Cyclone DDS participant that reads and writes ROS 2 topics under ROS 2's DDS names."""
+
+    kind = "dds"
+
+    def __init__(
+        self,
+        *,
+        domain: int = 0,
+        namespace: str = "",
+        interface: str = "127.0.0.1",
+        peers: Sequence[str] = ("127.0.0.1",),
+        config: str | None = None,
+    ) -> None:
+        self.domain, self.namespace = domain, namespace
+        self.qualify("x")
+        xml = config if config is not None else dds_config(interface, peers)
+        try:
+            self._domain = _domain(domain, xml)
+            self.participant = DomainParticipant(domain)
+        except DDSException as e:
+            raise ConfigError(f"cyclonedds: cannot join domain {domain} on {interface}: {e}") from None
+        self.interface = interface
+        self._topics: dict[str, Topic] = {}
+        self._subs: list[_DdsSubscription] = []
+        self._closed = False
+
+    def _idl(self, msgtype: str) -> type[IdlStruct]:
+        try:
+            return IDL_TYPES[msgtype]
+        except KeyError:
+            raise ConfigError(f"dds transport: no IDL declaration of {msgtype!r}; known: {', '.join(IDL_TYPES)}") from None
+
+    def _topic(self, topic: str, msgtype: str) -> Topic:
+        name = dds_topic(topic)
+        if name not in self._topics:
+            self._topics[name] = Topic(self.participant, name, self._idl(msgtype))
+        return self._topics[name]
+
+    def publisher(self, topic: str, msgtype: str, *, depth: int = 10) -> Publisher:
+        return _DdsPublisher(self, self.qualify(topic), msgtype, depth)
+
+    def subscribe(self, topic: str, msgtype: str, callback: Callback, *, depth: int = 10) -> Subscription:
+        sub = _DdsSubscription(self, self.qualify(topic), msgtype, callback, depth)
+        self._subs.append(sub)
+        return sub
+
+    def describe(self) -> str:
+        return f"dds (cyclonedds, domain {self.domain}, namespace {self.namespace or '/'}, interface {self.interface})"
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for s in self._subs:
+            s.close()
+        self._subs.clear()
+        self._topics.clear()
+        # Deleting the participant deletes its readers, writers and topics (the domain object stays
+        # for the process's other transports on the same id).
+        try:
+            self.participant._delete(self.participant._ref)
+        except DDSException:
+            pass
