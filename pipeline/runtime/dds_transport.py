@@ -20,7 +20,6 @@ The domain is created with a Cyclone DDS XML configuration: by default only the 
 ``peers``; ``config`` replaces it with a user's XML.
 """
 
-
 import logging
 import threading
 import time
@@ -128,7 +127,9 @@ def dds_topic(topic: str) -> str:
     return "rt/" + topic.strip("/")
 
 
-def dds_config(interface: str = "127.0.0.1", peers: Sequence[str] = ("127.0.0.1",), max_participants: int = 32) -> str:
+def dds_config(
+    interface: str = "127.0.0.1", peers: Sequence[str] = ("127.0.0.1",), max_participants: int = 32
+) -> str:
     """A Cyclone DDS XML configuration: one network interface, no multicast, unicast discovery of
     ``peers`` (participant indices found automatically, up to ``max_participants`` per machine)."""
     peer_xml = "".join(f"<Peer address={quoteattr(p)}/>" for p in peers)
@@ -156,7 +157,9 @@ class _DdsPublisher(Publisher):
     def __init__(self, transport: "DdsTransport", topic: str, msgtype: str, depth: int) -> None:
         self.topic, self.msgtype = topic, msgtype
         self.cls = transport._idl(msgtype)
-        self._writer = DataWriter(transport.participant, transport._topic(topic, msgtype), _qos(msgtype, depth))
+        self._writer = DataWriter(
+            transport.participant, transport._topic(topic, msgtype), _qos(msgtype, depth)
+        )
         self._lock = threading.Lock()
 
     def publish(self, payload: bytes | bytearray | memoryview | object) -> None:
@@ -164,13 +167,17 @@ class _DdsPublisher(Publisher):
         try:
             sample = self.cls.deserialize(data)
         except Exception as e:  # the IDL parser raises assorted errors on bytes that are not the type
-            raise messages.MessageError("malformed", f"{self.topic}: payload is not a {self.msgtype}: {e}") from None
+            raise messages.MessageError(
+                "malformed", f"{self.topic}: payload is not a {self.msgtype}: {e}"
+            ) from None
         with self._lock:
             self._writer.write(sample)
 
 
 class _DdsSubscription(Subscription):
-    def __init__(self, transport: "DdsTransport", topic: str, msgtype: str, callback: Callback, depth: int) -> None:
+    def __init__(
+        self, transport: "DdsTransport", topic: str, msgtype: str, callback: Callback, depth: int
+    ) -> None:
         self.topic, self.msgtype = topic, msgtype
         self._callback = callback
         self._closed = False
@@ -213,7 +220,9 @@ def _domain(domain: int, xml: str) -> Domain:
         if domain in _DOMAINS:
             dom, known = _DOMAINS[domain]
             if known != xml:
-                raise ConfigError(f"cyclonedds: domain {domain} is already configured differently in this process")
+                raise ConfigError(
+                    f"cyclonedds: domain {domain} is already configured differently in this process"
+                )
             return dom
         dom = Domain(domain, config=xml)
         _DOMAINS[domain] = (dom, xml)
@@ -251,7 +260,9 @@ class DdsTransport(Transport):
         try:
             return IDL_TYPES[msgtype]
         except KeyError:
-            raise ConfigError(f"dds transport: no IDL declaration of {msgtype!r}; known: {', '.join(IDL_TYPES)}") from None
+            raise ConfigError(
+                f"dds transport: no IDL declaration of {msgtype!r}; known: {', '.join(IDL_TYPES)}"
+            ) from None
 
     def _topic(self, topic: str, msgtype: str) -> Topic:
         name = dds_topic(topic)

@@ -49,12 +49,12 @@ __all__ = [
     "POSE_STAMPED",
     "REASONS",
     "MessageError",
+    "dds_type_name",
     "decode_command",
     "decode_joint_state",
     "decode_status",
     "decode_target",
     "decode_tracker_frame",
-    "dds_type_name",
     "deserialize",
     "encode_command",
     "encode_joint_state",
@@ -164,12 +164,18 @@ def deserialize(data: bytes | bytearray | memoryview, typename: str) -> Any:
     except UnicodeDecodeError:
         raise MessageError("malformed", f"{typename}: a string is not valid UTF-8") from None
     except ValueError as e:
-        reason = "truncated" if ("smaller than requested" in str(e) or "no greater than buffer" in str(e)) else "malformed"
+        reason = (
+            "truncated"
+            if ("smaller than requested" in str(e) or "no greater than buffer" in str(e))
+            else "malformed"
+        )
         raise MessageError(reason, f"{typename}: {e}") from None
     except (TypeError, OverflowError, MemoryError) as e:  # garbage lengths in nested structures
         raise MessageError("malformed", f"{typename}: {e}") from None
     if pos > len(body):
-        raise MessageError("truncated", f"{typename}: payload ends inside a field ({len(body)} < {pos} bytes)")
+        raise MessageError(
+            "truncated", f"{typename}: payload ends inside a field ({len(body)} < {pos} bytes)"
+        )
     if len(body) - pos > 3:
         raise MessageError("malformed", f"{typename}: {len(body) - pos} trailing bytes after the message")
     return message
@@ -212,7 +218,9 @@ def stamp_to_time(stamp: float) -> tuple[int, int]:
 def _header(stamp: float, frame_id: str) -> Any:
     t = typestore().types
     sec, nanosec = stamp_to_time(stamp)
-    return t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=frame_id)
+    return t["std_msgs/msg/Header"](
+        stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=frame_id
+    )
 
 
 def _stamp_of(header: Any) -> float:
@@ -222,7 +230,9 @@ def _stamp_of(header: Any) -> float:
 # ------------------------------------------------------------------------------ joint states
 
 
-def _joint_msg(stamp: float, names: Sequence[str], position: np.ndarray, velocity: np.ndarray, frame_id: str) -> bytes:
+def _joint_msg(
+    stamp: float, names: Sequence[str], position: np.ndarray, velocity: np.ndarray, frame_id: str
+) -> bytes:
     t = typestore().types
     msg = t[JOINT_STATE](
         header=_header(stamp, frame_id),
@@ -251,7 +261,8 @@ def _check_vectors(names: Sequence[str], position: np.ndarray, velocity: np.ndar
     n = len(names)
     if np.shape(position) != (n,) or np.shape(velocity) != (n,):
         raise MessageError(
-            "wrong_length", f"{what}: position {np.shape(position)} / velocity {np.shape(velocity)} for {n} joints"
+            "wrong_length",
+            f"{what}: position {np.shape(position)} / velocity {np.shape(velocity)} for {n} joints",
         )
     if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
         raise MessageError("nonfinite", f"{what}: NaN or inf in position or velocity")
@@ -268,7 +279,8 @@ def _decode_joints(data: bytes | memoryview, names: Sequence[str]) -> tuple[floa
     vel = np.asarray(msg.velocity, dtype=np.float64)
     if pos.shape != (n,) or vel.shape != (n,):
         raise MessageError(
-            "wrong_length", f"{n} names but {pos.shape[0]} positions and {vel.shape[0]} velocities (both needed)"
+            "wrong_length",
+            f"{n} names but {pos.shape[0]} positions and {vel.shape[0]} velocities (both needed)",
         )
     if got != list(names):  # the driver's order: reorder by name
         index = {name: i for i, name in enumerate(got)}
@@ -303,12 +315,16 @@ def _pose_msg(stamp: float, frame_id: str, position: np.ndarray, wxyz: np.ndarra
     p = np.asarray(position, dtype=np.float64)
     q = np.asarray(wxyz, dtype=np.float64)
     if p.shape != (3,) or q.shape != (4,):
-        raise MessageError("wrong_length", f"pose: position {p.shape} / orientation {q.shape}, expected (3,) / (4,)")
+        raise MessageError(
+            "wrong_length", f"pose: position {p.shape} / orientation {q.shape}, expected (3,) / (4,)"
+        )
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
         raise MessageError("nonfinite", "pose: NaN or inf in position or orientation")
     pose = t["geometry_msgs/msg/Pose"](
         position=t["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
-        orientation=t["geometry_msgs/msg/Quaternion"](x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])),
+        orientation=t["geometry_msgs/msg/Quaternion"](
+            x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])
+        ),
     )
     return serialize(t[POSE_STAMPED](header=_header(stamp, frame_id), pose=pose), POSE_STAMPED)
 

@@ -262,12 +262,19 @@ def open_transport(
         from pipeline.runtime.zenoh_transport import ZenohTransport
 
         return ZenohTransport(
-            domain=domain, namespace=namespace, listen=listen, connect=connect, node_name=node_name, config=config
+            domain=domain,
+            namespace=namespace,
+            listen=listen,
+            connect=connect,
+            node_name=node_name,
+            config=config,
         )
     if kind == "dds":
         from pipeline.runtime.dds_transport import DdsTransport
 
-        return DdsTransport(domain=domain, namespace=namespace, interface=interface, peers=peers, config=config)
+        return DdsTransport(
+            domain=domain, namespace=namespace, interface=interface, peers=peers, config=config
+        )
     if kind == "memory":
         return MemoryTransport(domain=domain, namespace=namespace)
     raise ConfigError(f"unknown transport {kind!r}; valid: zenoh, dds, memory")

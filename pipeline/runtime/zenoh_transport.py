@@ -106,9 +106,7 @@ def liveliness_keyexpr(
     key = f"@ros2_lv/{domain}/{zid}/{node_id}/{entity_id}/{kind}/%/{mangle(ns)}/{mangle(node_name)}"
     if topic is not None:
         name, msgtype, depth = topic
-        key += (
-            f"/{mangle(name)}/{messages.dds_type_name(msgtype)}/{messages.type_hash(msgtype)}/{qos_keyexpr(depth)}"
-        )
+        key += f"/{mangle(name)}/{messages.dds_type_name(msgtype)}/{messages.type_hash(msgtype)}/{qos_keyexpr(depth)}"
     return key
 
 
@@ -195,7 +193,9 @@ class _ZenohPublisher(Publisher):
 
 
 class _ZenohSubscription(Subscription):
-    def __init__(self, transport: ZenohTransport, topic: str, msgtype: str, callback: Callback, depth: int) -> None:
+    def __init__(
+        self, transport: ZenohTransport, topic: str, msgtype: str, callback: Callback, depth: int
+    ) -> None:
         self.topic, self.msgtype = topic, msgtype
         self.token_key = transport._token("MS", (topic, msgtype, depth))
         prefix = f"{transport.domain}/{topic.strip('/')}"
@@ -252,7 +252,9 @@ class ZenohTransport(Transport):
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
             self.session = zenoh.open(conf)
         except zenoh.ZError as e:
-            raise ConfigError(f"zenoh: cannot open a session (listen {list(listen)}, connect {list(connect)}): {e}") from None
+            raise ConfigError(
+                f"zenoh: cannot open a session (listen {list(listen)}, connect {list(connect)}): {e}"
+            ) from None
         self.listen, self.connect = tuple(listen), tuple(connect)
         self.zid = str(self.session.info.zid())
         self._lock = threading.Lock()
@@ -274,7 +276,9 @@ class ZenohTransport(Transport):
         with self._lock:
             entity = self._next_entity
             self._next_entity += 1
-        key = liveliness_keyexpr(self.domain, self.zid, 0, entity, kind, self.namespace, self.node_name, topic)
+        key = liveliness_keyexpr(
+            self.domain, self.zid, 0, entity, kind, self.namespace, self.node_name, topic
+        )
         self._declare(key)
         return key
 
