@@ -429,11 +429,12 @@ class Node:
         else:
             self.mode = "run"
 
-        last = self.last_command
-        dt = state.stamp - last.stamp if last is not None else 0.0
+        # The first command is limited against the measured state, as if it had been commanded one
+        # period earlier; every later one against the previous command.
+        last = self.last_command or JointCommand(state.stamp - cfg.period, state.position, state.velocity)
+        dt = state.stamp - last.stamp
         if braking or proposal is None:
-            q0, v0 = (last.position, last.velocity) if last is not None else (state.position, state.velocity)
-            q, v = brake_step(q0, v0, dt if last is not None else cfg.period, self.limits.acceleration)
+            q, v = brake_step(last.position, last.velocity, dt, self.limits.acceleration)
             self.counts["brake_ticks"] += 1
         else:
             q, v = proposal.position, proposal.velocity
@@ -659,7 +660,8 @@ class Node:
             if self.clock() > t_stop:
                 log.warning("stop: not at rest after %.1f s; leaving", cfg.stop_deadline)
                 break
-        with self._lock:
+        with self._lock:  # no more answers from here on
+            self._closed = True
             self.mode = "stopped"
         self.publish_status()
         self.close()
