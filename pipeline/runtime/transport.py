@@ -81,6 +81,7 @@ def qualify(topic: str, namespace: str = "") -> str:
     :class:`ConfigError` for names ROS 2 refuses (empty tokens, characters other than
     ``[A-Za-z0-9_]``, a token starting with a digit, a trailing slash).
     """
+    namespace = namespace.rstrip("/")  # "/lab/arm/" is taken as "/lab/arm"
     for what, name in (("topic", topic), ("namespace", namespace)):
         if name and name != "/" and not _NAME.match(name):
             raise ConfigError(f"{what} name {name!r} is not a valid ROS 2 name")
