@@ -1,3 +1,5 @@
+# mypy: disable-error-code="type-arg, assignment"
+# (cyclonedds annotations are runtime IDL markers: ``sequence[float64]`` is not a typing generic.)
 """DDS transport with ROS 2's names (Eclipse Cyclone DDS, the python binding ``cyclonedds``).
 
 What a ROS 2 process on ``rmw_cyclonedds_cpp`` (or any DDS rmw) expects, and what this module does:

@@ -264,7 +264,7 @@ def _check_vectors(names: Sequence[str], position: np.ndarray, velocity: np.ndar
             "wrong_length",
             f"{what}: position {np.shape(position)} / velocity {np.shape(velocity)} for {n} joints",
         )
-    if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+    if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
         raise MessageError("nonfinite", f"{what}: NaN or inf in position or velocity")
 
 
@@ -286,7 +286,7 @@ def _decode_joints(data: bytes | memoryview, names: Sequence[str]) -> tuple[floa
         index = {name: i for i, name in enumerate(got)}
         order = np.array([index[name] for name in names])
         pos, vel = pos[order], vel[order]
-    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+    if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
         raise MessageError("nonfinite", "NaN or inf in the joint position or velocity")
     return stamp, pos.copy(), vel.copy()
 

@@ -174,6 +174,9 @@ def brake_step(
     return q + (v + v1) * (dt / 2.0), v1
 
 
+_TOL = 1e-9
+
+
 def enforce_limits(
     position: np.ndarray,
     velocity: np.ndarray,
@@ -186,32 +189,35 @@ def enforce_limits(
     Kinds: ``velocity`` (|v| above the limit), ``acceleration`` (|v - v_last| / dt above the limit,
     with ``last`` and ``dt > 0``), ``step`` (the reference moved more than ``velocity * dt`` from
     the last one), ``position`` (outside [lower, upper]; the velocity pointing further out is then
-    zeroed). A relative tolerance of 1e-9 absorbs rounding.
+    zeroed). Every value is clamped; a kind counts when a clamp moved a value by more than 1e-9
+    (rad or rad/s), which absorbs rounding.
     """
-    q = np.array(position, dtype=np.float64)
-    v = np.array(velocity, dtype=np.float64)
+    q = np.asarray(position, dtype=np.float64)
+    v = np.asarray(velocity, dtype=np.float64)
     kinds: list[str] = []
-    tol = 1e-9
     vmax = limits.velocity
-    if np.any(np.abs(v) > vmax * (1 + tol)):
+    v1 = np.minimum(np.maximum(v, -vmax), vmax)
+    if (np.abs(v1 - v) > _TOL).any():
         kinds.append("velocity")
-        v = np.clip(v, -vmax, vmax)
+    v = v1
     if last is not None and dt > 0:
         dv = limits.acceleration * dt
-        lo, hi = last.velocity - dv, last.velocity + dv
-        if np.any(v < lo - tol * np.abs(lo) - 1e-12) or np.any(v > hi + tol * np.abs(hi) + 1e-12):
+        v1 = np.minimum(np.maximum(v, last.velocity - dv), last.velocity + dv)
+        if (np.abs(v1 - v) > _TOL).any():
             kinds.append("acceleration")
-            v = np.clip(v, lo, hi)
+        v = v1
         dq = vmax * dt
-        lo, hi = last.position - dq, last.position + dq
-        if np.any(q < lo - tol * (1 + np.abs(lo))) or np.any(q > hi + tol * (1 + np.abs(hi))):
+        q1 = np.minimum(np.maximum(q, last.position - dq), last.position + dq)
+        if (np.abs(q1 - q) > _TOL).any():
             kinds.append("step")
-            q = np.clip(q, lo, hi)
-    below, above = q < limits.lower, q > limits.upper
-    if np.any(below) or np.any(above):
-        kinds.append("position")
-        q = np.clip(q, limits.lower, limits.upper)
-        v = np.where((below & (v < 0)) | (above & (v > 0)), 0.0, v)
+        q = q1
+    q1 = np.minimum(np.maximum(q, limits.lower), limits.upper)
+    moved = q1 != q
+    if moved.any():
+        if (np.abs(q1 - q) > _TOL).any():
+            kinds.append("position")
+        v = np.where(moved & ((q1 - q) * v < 0), 0.0, v)  # no velocity further out of the range
+    q = q1
     return q, v, tuple(kinds)
 
 
@@ -697,7 +703,7 @@ class Node:
 def install_signal_handlers(stop: threading.Event) -> Mapping[int, Any]:
     """Make SIGINT and SIGTERM set ``stop`` (call from the main thread, e.g. in the CLI before
     :meth:`Node.run_until_stopped`); returns the previous handlers, for ``signal.signal`` to restore."""
-    previous = {}
+    previous: dict[int, Any] = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
         previous[sig] = signal.signal(sig, lambda signum, frame: stop.set())
     return previous
