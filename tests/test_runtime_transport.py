@@ -432,10 +432,11 @@ def test_dds_node_answers_a_hand_declared_driver_process():
 # ------------------------------------------------------------------------------ round trips
 
 
+@pytest.mark.parametrize("processes", [1, 2])
 @pytest.mark.parametrize("kind", ["zenoh", "dds"])
-def test_measure_roundtrip_between_two_processes(kind):
-    r = measure_roundtrip(kind, 300, processes=2)
-    print(f"{kind} echo round trip, 2 processes: {r}")
+def test_measure_roundtrip(kind, processes):
+    r = measure_roundtrip(kind, 300, processes=processes)
+    print(f"{kind} echo round trip, {processes} process(es): {r}")
     assert r["lost"] == 0 and r["n"] == 300
     assert 0 < r["p50_us"] < 20_000
 
