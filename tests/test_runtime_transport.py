@@ -129,11 +129,16 @@ def test_zenoh_wire_format_as_rmw_zenoh_writes_it():
         pub = ours.publisher("joint_command", m.JOINT_STATE)
         payload = m.encode_joint_state(JointState(1.5, np.ones(7), np.zeros(7)), NAMES)
         assert _wait_for(lambda: (pub.publish(payload), len(samples) > 0)[1], 10.0, 0.05)
+        for _ in range(5):
+            pub.publish(payload)
+        time.sleep(0.2)
         key, data, att = samples[-1]
         assert key == f"7/ns/joint_command/{JS_KEY_TYPE}/{STOCK.hash_rihs01('sensor_msgs/msg/JointState')}"
         assert STOCK.deserialize_cdr(data, "sensor_msgs/msg/JointState").position.tolist() == [1.0] * 7
         seq, stamp, gid = ze.z_deserialize(tuple[ze.Int64, ze.Int64, bytes], att)
-        assert len(att.to_bytes()) == 33 and len(gid) == 16 and seq == len(samples)
+        assert len(att.to_bytes()) == 33 and len(gid) == 16
+        seqs = [ze.z_deserialize(tuple[ze.Int64, ze.Int64, bytes], a)[0] for _, _, a in samples]
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs))) and seq == pub.sequence  # type: ignore[attr-defined]
         assert abs(stamp - time.time_ns()) < 10e9
 
         # liveliness tokens of the node and its endpoints, as rmw_zenoh declares them
