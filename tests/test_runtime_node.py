@@ -377,6 +377,50 @@ def test_a_controller_that_raises_brakes_the_arm(caplog):
         rig.node.close()
 
 
+def test_one_corrupt_stamp_neither_locks_nor_moves_the_clock():
+    rig = Rig(domain=508)
+    try:
+        rig.run(20)
+        rig.state(stamp=rig.t + 1000.0)  # a garbage stamp far ahead
+        rig.t -= 1000.0
+        rig.run(20)
+        assert rig.node.drops == {"stamp_jump": 1}
+        assert len(rig.commands) == 40 and rig.node.counts["clock_resyncs"] == 0
+    finally:
+        rig.node.close()
+
+
+def test_a_clock_reset_is_followed_after_clock_resync_states():
+    rig = Rig(domain=509)
+    try:
+        rig.run(50)
+        rig.t = 0.0  # the driver restarted its clock
+        rig.run(30)
+        assert rig.node.drops_by_topic["joint_states"] == {"out_of_order": 9}
+        assert rig.node.drops_by_topic["obstacles/box/pose"] == {
+            "out_of_order": 3
+        }  # old-clock frames, until the resync
+        assert rig.node.counts["clock_resyncs"] == 1
+        assert len(rig.commands) == 50 + 21
+        assert rig.commands[-1].stamp == pytest.approx(0.030)
+        assert rig.node.mode == "run"
+    finally:
+        rig.node.close()
+
+
+def test_frames_on_another_clock_are_refused_and_the_arm_brakes():
+    rig = Rig(config=NodeConfig(tracker_timeout=0.02, stop_timeout=0.05), domain=510)
+    try:
+        rig.run(100)
+        for _ in range(200):  # a tracker stamping on, say, the wall clock: far ahead of the robot's
+            rig.frame(stamp=rig.t + 1.7e9)
+            rig.state()
+        assert rig.node.drops == {"future_stamp": 200}
+        assert rig.node.mode == "brake" and np.all(rig.commands[-1].velocity == 0.0)
+    finally:
+        rig.node.close()
+
+
 # ------------------------------------------------------------------------------------ fuzz
 
 
@@ -391,7 +435,7 @@ def test_fuzz_10000_messages_counted_per_reason_without_a_crash(caplog):
     rig.run(10)  # a valid start
     good_states += 10
     good_frames += 3
-    stamp = rig.t
+    stamp = last_good = rig.t
 
     def valid_state(s):
         return m.encode_joint_state(JointState(s, np.zeros(7), np.zeros(7)), NAMES)
@@ -463,10 +507,14 @@ def test_fuzz_10000_messages_counted_per_reason_without_a_crash(caplog):
             else:
                 if to_pose:
                     rig.pose_pub.publish(valid_pose(stamp))
-                    good_frames += 1
+                    if stamp > last_good + NodeConfig().clock_tolerance:  # ahead of the robot's clock
+                        expected["future_stamp"] += 1
+                    else:
+                        good_frames += 1
                 else:
                     rig.state_pub.publish(valid_state(stamp))
                     good_states += 1
+                    last_good = stamp
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]  # no callback raised
     drops = Counter(rig.node.drops)
     anything = expected.pop("any", 0)

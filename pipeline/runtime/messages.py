@@ -84,7 +84,8 @@ REASONS: tuple[str, ...] = (
     "bad_stamp",  # nanosec >= 1e9
     "wrong_frame",  # header.frame_id is not the expected frame
     "out_of_order",  # stamp not newer than the last accepted one on that topic (node)
-    "unknown_obstacle",  # a pose on a topic of no configured obstacle (node)
+    "stamp_jump",  # a joint state stamped far ahead of the last one (node; accepted once confirmed)
+    "future_stamp",  # a tracker frame stamped ahead of the newest joint state (node: another clock?)
 )
 
 #: ``diagnostic_msgs/msg/DiagnosticStatus`` levels by name.

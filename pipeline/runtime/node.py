@@ -21,7 +21,10 @@ Watchdogs (``NodeConfig``):
   the acceleration limits, and resumes the controller's commands when frames return.
 - **malformed input** (undecodable, truncated, NaN, wrong names / type / frame, out of order) is
   dropped and counted per reason (:data:`pipeline.runtime.messages.REASONS`); nothing a message
-  contains can raise out of a callback.
+  contains can raise out of a callback. Joint-state stamps that go back or jump ahead by more
+  than ``max_stamp_jump`` are dropped until ``clock_resync`` of them agree (a clock reset is then
+  followed, one corrupt stamp never); tracker frames stamped more than ``clock_tolerance`` ahead
+  of the newest joint state are dropped (``future_stamp``) and count as no frame.
 - **limits**: every outgoing command is checked against the joint position range, velocity and
   acceleration limits and the position step a velocity limit allows (:func:`enforce_limits`);
   violations are clamped and counted per kind.
@@ -96,6 +99,15 @@ class NodeConfig:
     period: float = bounded(0.001, gt=0, le=1, unit="s", note="(nominal joint-state period)")
     deadline: float = bounded(0.001, gt=0, le=1, unit="s", note="(state -> command budget)")
     stop_deadline: float = bounded(5.0, gt=0, le=600, unit="s", note="(longest wait for the stop brake)")
+    max_stamp_jump: float = bounded(
+        1.0, gt=0, le=3600, unit="s", note="(larger forward jumps of joint-state stamps are suspect)"
+    )
+    clock_resync: int = bounded(
+        10, ge=2, le=100_000, note="(consistent joint states that confirm a clock jump)"
+    )
+    clock_tolerance: float = bounded(
+        0.1, ge=0, le=60, unit="s", note="(frames stamped further ahead are refused)"
+    )
     hold_on_state_timeout: bool = True
     base_frame: str = ""  # expected header.frame_id of poses; "" accepts any
     depth: int = bounded(10, ge=1, le=10000, note="(keep-last depth of every topic)")
@@ -311,6 +323,7 @@ class Node:
         self.frame_stamp: dict[str, float] = {}
         self.target_stamp = -math.inf
         self._pending: list[tuple[float, float]] = []  # (capture stamp, arrival) not yet used
+        self._suspect: list[float] = []  # refused joint-state stamps that may confirm a clock jump
         self._stop_requested = False
         self._at_rest = threading.Event()
         self._closed = False
@@ -372,7 +385,12 @@ class Node:
                 return math.inf
             stamp = self.last_state.stamp
         start = self.first_stamp if self.first_stamp is not None else stamp
-        return max(stamp - self.frame_stamp.get(name, start) for name in self.obstacles)
+        tol = self.config.clock_tolerance
+        ages = []
+        for name in self.obstacles:
+            age = stamp - self.frame_stamp.get(name, start)
+            ages.append(stamp - start if age < -tol else age)  # a frame from the future counts as none
+        return max(ages)
 
     # --------------------------------------------------------------------------- callbacks
 
@@ -388,10 +406,40 @@ class Node:
             except MessageError as e:
                 self._drop(topic, e.reason)
                 return
-            if self.last_state is not None and state.stamp <= self.last_state.stamp:
-                self._drop(topic, "out_of_order")
+            reason = self._gate(state.stamp)
+            if reason is not None:
+                self._drop(topic, reason)
                 return
             self._tick(state, rx.arrival)
+
+    def _gate(self, stamp: float) -> str | None:
+        """Why a joint state of ``stamp`` is refused (None: accepted).
+
+        Not newer than the last accepted state: ``out_of_order``; more than ``max_stamp_jump``
+        ahead: ``stamp_jump``. Either is accepted as a clock jump (a driver restart, a clock
+        reset) once ``clock_resync`` refused states in a row were consistent among themselves
+        (increasing, each within ``max_stamp_jump`` of the previous), so that one corrupt stamp
+        can neither lock the node out nor move its clock.
+        """
+        last = self.last_state
+        if last is None:
+            return None
+        jump = self.config.max_stamp_jump
+        if last.stamp < stamp <= last.stamp + jump:
+            self._suspect.clear()
+            return None
+        if self._suspect and not (0 < stamp - self._suspect[-1] <= jump):
+            self._suspect.clear()
+        self._suspect.append(stamp)
+        if len(self._suspect) >= self.config.clock_resync:
+            self._suspect.clear()
+            self.counts["clock_resyncs"] += 1
+            log.warning("joint-state clock jumped from %.6f s to %.6f s; following it", last.stamp, stamp)
+            self.frame_stamp.clear()  # frames of the old clock mean nothing on the new one
+            self.first_stamp = stamp
+            self.last_command = None  # limits restart from the measured state
+            return None
+        return "out_of_order" if stamp <= last.stamp else "stamp_jump"
 
     def _tick(self, state: JointState, arrival: float) -> None:
         cfg = self.config
@@ -479,6 +527,12 @@ class Node:
                     return
                 if frame.stamp <= self.frame_stamp.get(name, -math.inf):
                     self._drop(topic, "out_of_order")
+                    return
+                if (
+                    self.last_state is not None
+                    and frame.stamp > self.last_state.stamp + self.config.clock_tolerance
+                ):
+                    self._drop(topic, "future_stamp")
                     return
                 self._frame(frame, rx.arrival)
 
