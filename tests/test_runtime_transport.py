@@ -72,6 +72,26 @@ def test_qualify_follows_ros2_names():
         open_transport("memory", domain=300)
 
 
+def test_transport_config_from_toml(tmp_path):
+    from pipeline.config import load_config
+    from pipeline.runtime.node import NodeConfig
+    from pipeline.runtime.transport import TransportConfig
+
+    f = tmp_path / "serve.toml"
+    f.write_text('[transport]\nkind = "dds"\ndomain = 42\nnamespace = "arm"\n[node]\nstop_timeout = 0.3\n')
+    tc = load_config(TransportConfig, f, section="transport")
+    assert (tc.kind, tc.domain, tc.namespace, tc.connect) == ("dds", 42, "arm", ("tcp/127.0.0.1:7447",))
+    assert load_config(NodeConfig, f, section="node").stop_timeout == 0.3
+    f.write_text("[transport]\ndomain = 400\n")
+    with pytest.raises(ConfigError, match=r"transport.domain must be in \[0, 232\]"):
+        load_config(TransportConfig, f, section="transport")
+    f.write_text('[transport]\nkind = "carrier-pigeon"\n')
+    with pytest.raises(ConfigError, match="is not one of"):
+        load_config(TransportConfig, f, section="transport")
+    with TransportConfig(kind="memory", namespace="x").open() as t:
+        assert t.qualify("joint_states") == "/x/joint_states"
+
+
 def test_attachment_is_zenoh_ext_serialization_of_rmw_zenohs_fields():
     gid = bytes(range(16))
     ours = encode_attachment(5, 1_700_000_000_123_456_789, gid)

@@ -27,6 +27,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import cyclonedds.idl.types as t
@@ -211,6 +212,16 @@ class _DdsSubscription(Subscription):
         self._reader.set_listener(None)
 
 
+def _xml(config: str) -> str:
+    """The XML text of ``config``: the text itself, or the file it names."""
+    if config.lstrip().startswith("<"):
+        return config
+    try:
+        return Path(config).read_text()
+    except OSError as e:
+        raise ConfigError(f"{config}: cannot read the Cyclone DDS config ({e.strerror})") from None
+
+
 _DOMAINS: dict[int, tuple[Domain, str]] = {}
 _DOMAINS_LOCK = threading.Lock()
 
@@ -247,7 +258,7 @@ class DdsTransport(Transport):
     ) -> None:
         self.domain, self.namespace = domain, namespace
         self.qualify("x")
-        xml = config if config is not None else dds_config(interface, peers)
+        xml = _xml(config) if config is not None else dds_config(interface, peers)
         try:
             self._domain = _domain(domain, xml)
             self.participant = DomainParticipant(domain)

@@ -33,15 +33,18 @@ from typing import Any, Literal
 
 import numpy as np
 
+from pipeline.config import bounded, check_bounds
 from pipeline.errors import ConfigError
 from pipeline.runtime import messages
 
 __all__ = [
+    "ZENOH_ROUTER",
     "MemoryTransport",
     "Publisher",
     "Received",
     "Subscription",
     "Transport",
+    "TransportConfig",
     "free_port",
     "measure_roundtrip",
     "open_transport",
@@ -235,6 +238,42 @@ class MemoryTransport(Transport):
 
 
 # ---------------------------------------------------------------------------------- factory
+
+#: Where rmw_zenoh's router (``ros2 run rmw_zenoh_cpp rmw_zenohd``) listens by default.
+ZENOH_ROUTER = "tcp/127.0.0.1:7447"
+
+
+@dataclass(frozen=True)
+class TransportConfig:
+    """The transport's settings (TOML table ``[transport]``), see :func:`open_transport`."""
+
+    kind: Literal["zenoh", "dds", "memory"] = "zenoh"
+    domain: int = bounded(0, ge=0, le=232, note="(ROS_DOMAIN_ID)")
+    namespace: str = ""
+    node_name: str = "dodge"
+    listen: tuple[str, ...] = ()  # zenoh endpoints to listen on
+    connect: tuple[str, ...] = (ZENOH_ROUTER,)  # zenoh endpoints to connect to
+    interface: str = "127.0.0.1"  # DDS network interface address
+    peers: tuple[str, ...] = ("127.0.0.1",)  # DDS unicast discovery peers
+    config: str | None = None  # a zenoh JSON5 / Cyclone DDS XML file (DDS: the XML text or file)
+
+    def __post_init__(self) -> None:
+        check_bounds(self, "transport")
+        qualify("x", self.namespace)
+
+    def open(self) -> Transport:
+        """:func:`open_transport` with these settings."""
+        return open_transport(
+            self.kind,
+            domain=self.domain,
+            namespace=self.namespace,
+            listen=self.listen,
+            connect=self.connect,
+            interface=self.interface,
+            peers=self.peers,
+            node_name=self.node_name,
+            config=self.config,
+        )
 
 
 def open_transport(
