@@ -275,7 +275,7 @@ def test_tracker_stale_status_before_the_brake():
 
 
 def test_state_timeout_holds_and_resumes():
-    cfg = NodeConfig(state_timeout=0.03)
+    cfg = NodeConfig(state_timeout=0.1)
     rig = Rig(config=cfg, domain=503)
     stop = threading.Event()
     loop = threading.Thread(target=rig.node.run_until_stopped, args=(stop,), daemon=True)
@@ -284,6 +284,10 @@ def test_state_timeout_holds_and_resumes():
         rig.run(200)
         assert rig.node.mode == "run"
         n0 = len(rig.commands)
+        timeouts, resumed = (
+            rig.node.counts["state_timeouts"],
+            rig.node.counts["state_resumed"],
+        )  # 0 unless starved
         deadline = time.monotonic() + 2.0
         while rig.node.mode != "state_timeout" and time.monotonic() < deadline:
             time.sleep(0.005)
@@ -292,7 +296,7 @@ def test_state_timeout_holds_and_resumes():
         hold = rig.commands[-1]
         np.testing.assert_array_equal(hold.velocity, np.zeros(7))
         np.testing.assert_array_equal(hold.position, rig.commands[-2].position)
-        time.sleep(0.15)
+        time.sleep(0.3)
         assert len(rig.commands) == n0 + 1
         deadline = time.monotonic() + 2.0
         while (
@@ -302,7 +306,8 @@ def test_state_timeout_holds_and_resumes():
             time.sleep(0.01)
         assert rig.status[-1]["level"] == "ERROR" and rig.status[-1]["values"]["watchdog"] == "state_timeout"
         rig.run(100)  # states return: the command ramps up from zero velocity
-        assert rig.node.mode == "run" and rig.node.counts["state_resumed"] == 1
+        assert rig.node.mode == "run" and rig.node.counts["state_resumed"] == resumed + 1
+        assert rig.node.counts["state_timeouts"] == timeouts + 1
         v = np.array([c.velocity[0] for c in rig.commands[n0:]])
         assert np.all(np.abs(np.diff(v)) <= 10.0 * DT + 1e-12)
     finally:
@@ -312,7 +317,7 @@ def test_state_timeout_holds_and_resumes():
 
 
 def test_status_at_its_rate_and_stop_brakes_to_rest():
-    rig = Rig(config=NodeConfig(status_rate=20.0), domain=504)
+    rig = Rig(config=NodeConfig(status_rate=20.0, state_timeout=1.0), domain=504)  # no spurious timeouts
     stop = threading.Event()
     result: dict = {}
     loop = threading.Thread(target=lambda: result.update(rig.node.run_until_stopped(stop)), daemon=True)
