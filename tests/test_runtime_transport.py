@@ -194,6 +194,62 @@ def test_zenoh_wire_format_as_rmw_zenoh_writes_it():
         ours.close()
 
 
+def test_node_on_zenoh_drops_a_fuzzed_stream_from_a_raw_peer():
+    from pipeline.runtime.node import JointLimits, Node
+
+    port = free_port()
+    transport = open_transport("zenoh", domain=9, listen=[f"tcp/127.0.0.1:{port}"])
+    limits = JointLimits(np.full(7, -3.0), np.full(7, 3.0), np.full(7, 2.0), np.full(7, 10.0))
+    node = Node(Creep(), transport, limits)
+    raw = _raw_session(f"tcp/127.0.0.1:{port}")
+    try:
+        h = m.type_hash(m.JOINT_STATE)
+        key = f"9/joint_states/{JS_KEY_TYPE}/{h}"
+        block = zenoh.CongestionControl.BLOCK
+        pub = raw.declare_publisher(key, congestion_control=block)
+        wrong = raw.declare_publisher(
+            f"9/joint_states/geometry_msgs::msg::dds_::PoseStamped_/{h}", congestion_control=block
+        )
+        commands: list = []
+        raw.declare_subscriber(f"9/joint_command/{JS_KEY_TYPE}/{h}", lambda s: commands.append(s))
+        t = 1.0
+
+        def valid() -> bytes:
+            return m.encode_joint_state(JointState(t, np.zeros(7), np.zeros(7)), NAMES)
+
+        assert _wait_for(lambda: (pub.put(valid()), len(commands) > 0)[1], 10.0, 0.05)  # matched
+        time.sleep(0.1)
+        n_states0, drops0, n_commands0 = node.counts["states"], sum(node.drops.values()), len(commands)
+        rng = np.random.default_rng(5)
+        expected = {"truncated": 0, "malformed": 0, "wrong_type": 0, "valid": 0}
+        for _ in range(1000):
+            t += 0.001
+            kind = ("truncated", "malformed", "wrong_type", "valid")[int(rng.integers(0, 4))]
+            expected[kind] += 1
+            if kind == "truncated":
+                data = valid()
+                pub.put(data[: int(rng.integers(0, len(data)))])
+            elif kind == "malformed":
+                pub.put(b"\xff\xfe" + rng.bytes(int(rng.integers(2, 200))))
+            elif kind == "wrong_type":
+                wrong.put(valid())
+            else:
+                pub.put(valid())
+        n_valid = expected.pop("valid")
+        assert _wait_for(
+            lambda: node.counts["states"] - n_states0 + sum(node.drops.values()) - drops0 >= 1000, 20.0
+        )
+        assert node.counts["states"] - n_states0 == n_valid
+        for reason, n in expected.items():
+            assert node.drops[reason] == n, reason
+        n_cmd = n_valid + n_commands0
+        assert _wait_for(lambda: len(commands) >= n_cmd, 5.0), (len(commands), n_cmd, n_commands0, n_states0)
+    finally:
+        raw.close()
+        node.close()
+        transport.close()
+
+
 NODE_PROCESS = textwrap.dedent(
     """
     import sys, threading

@@ -27,8 +27,11 @@ the publisher; no subscriber checks how it was made.
 
 Sessions are zenoh peers with multicast scouting off: they talk over the ``listen`` /
 ``connect`` endpoints given (``tcp/127.0.0.1:<port>``), or a router (rmw_zenoh's ``rmw_zenohd``
-listens on ``tcp/localhost:7447``). Publishers use reliable, express (unbatched) delivery and
-drop rather than block under congestion (a 1 kHz command stream must not stall the loop).
+listens on ``tcp/localhost:7447``). Publishers use reliable delivery and drop rather than block
+under congestion, as rmw_zenoh does for keep-last publishers (a 1 kHz command stream must not
+stall the loop). They keep zenoh's batching: with ``express`` (one batch per message) a burst of
+1000 joint states on a loaded machine lost 7 % of the commands in the TX queue, without it none,
+and a single message in flight is flushed at once either way (same round trip).
 """
 
 from __future__ import annotations
@@ -176,7 +179,7 @@ class _ZenohPublisher(Publisher):
             self.key,
             congestion_control=zenoh.CongestionControl.DROP,
             reliability=zenoh.Reliability.RELIABLE,
-            express=True,
+            express=False,
         )
         self._lock = threading.Lock()
         self.sequence = 0
