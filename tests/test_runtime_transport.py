@@ -510,6 +510,39 @@ def test_dds_node_answers_a_hand_declared_driver_process():
         transport.close()
 
 
+def test_dds_graph_on_ros_discovery_info():
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+
+    from pipeline.runtime.dds_transport import ParticipantEntitiesInfo
+
+    domain = int(np.random.default_rng().integers(100, 230))
+    transport = open_transport("dds", domain=domain, namespace="arm", node_name="dodge_test")
+    try:
+        pub = transport.publisher("joint_command", m.JOINT_STATE)
+        transport.subscribe("joint_states", m.JOINT_STATE, lambda rx: None)
+        dp = DomainParticipant(domain)
+        qos = Qos(
+            Policy.Reliability.Reliable(duration(milliseconds=100)),
+            Policy.Durability.TransientLocal,
+            Policy.History.KeepLast(1),
+        )
+        reader = DataReader(dp, Topic(dp, "ros_discovery_info", ParticipantEntitiesInfo), qos)
+        infos: list = []
+        assert _wait_for(lambda: bool(infos.extend(reader.take(10)) or infos), 10.0, 0.02)  # transient local
+        info = infos[-1]
+        assert bytes(info.gid.data) == transport.participant.guid.bytes  # type: ignore[attr-defined]
+        (node,) = info.node_entities_info_seq
+        assert (node.node_namespace, node.node_name) == ("/arm", "dodge_test")
+        assert [bytes(g.data) for g in node.writer_gid_seq] == [pub._writer.guid.bytes]  # type: ignore[attr-defined]
+        assert len(node.reader_gid_seq) == 1
+    finally:
+        transport.close()
+
+
 # ------------------------------------------------------------------------------ round trips
 
 

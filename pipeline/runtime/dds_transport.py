@@ -11,7 +11,10 @@ What a ROS 2 process on ``rmw_cyclonedds_cpp`` (or any DDS rmw) expects, and wha
   DiagnosticArray; their serialized bytes are identical to rosbags' CDR, header included, which a
   test checks);
 - QoS reliable, volatile, keep last ``depth`` (ROS 2's default profile), and the endpoint's user
-  data ``typehash=<RIHS01 hash>;`` as rmw_dds_common writes it since Iron.
+  data ``typehash=<RIHS01 hash>;`` as rmw_dds_common writes it since Iron;
+- the ROS graph: ``rmw_dds_common/msg/ParticipantEntitiesInfo`` on ``ros_discovery_info``
+  (reliable, transient local, keep last 1) naming the node and the GUIDs of its readers and
+  writers (Jazzy's 16-byte ``Gid``), republished when an endpoint is added.
 
 Payloads cross this module as CDR bytes, like the other transports: a published payload is parsed
 into the IDL sample (``Type.deserialize``) and written; a received sample is serialized back to
@@ -43,7 +46,7 @@ from pipeline.errors import ConfigError
 from pipeline.runtime import messages
 from pipeline.runtime.transport import Callback, Publisher, Received, Subscription, Transport, safe_call
 
-__all__ = ["IDL_TYPES", "DdsTransport", "dds_config", "dds_topic"]
+__all__ = ["IDL_TYPES", "DdsTransport", "ParticipantEntitiesInfo", "dds_config", "dds_topic"]
 
 log = logging.getLogger(__name__)
 
@@ -115,6 +118,25 @@ class DiagnosticStatus(IdlStruct, typename="diagnostic_msgs::msg::dds_::Diagnost
 class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
     header: Header = field(default_factory=Header)
     status: t.sequence[DiagnosticStatus] = field(default_factory=list)
+
+
+@dataclass
+class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+    data: t.array[t.uint8, 16] = field(default_factory=lambda: [0] * 16)
+
+
+@dataclass
+class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+    node_namespace: str = "/"
+    node_name: str = ""
+    reader_gid_seq: t.sequence[Gid] = field(default_factory=list)
+    writer_gid_seq: t.sequence[Gid] = field(default_factory=list)
+
+
+@dataclass
+class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+    gid: Gid = field(default_factory=Gid)
+    node_entities_info_seq: t.sequence[NodeEntitiesInfo] = field(default_factory=list)
 
 
 #: ROS 2 type name -> its IDL struct.
@@ -255,8 +277,9 @@ class DdsTransport(Transport):
         interface: str = "127.0.0.1",
         peers: Sequence[str] = ("127.0.0.1",),
         config: str | None = None,
+        node_name: str = "dodge",
     ) -> None:
-        self.domain, self.namespace = domain, namespace
+        self.domain, self.namespace, self.node_name = domain, namespace, node_name
         self.qualify("x")
         xml = _xml(config) if config is not None else dds_config(interface, peers)
         try:
@@ -267,7 +290,32 @@ class DdsTransport(Transport):
         self.interface = interface
         self._topics: dict[str, Topic] = {}
         self._subs: list[_DdsSubscription] = []
+        self._readers: list[bytes] = []
+        self._writers: list[bytes] = []
         self._closed = False
+        # ROS 2's graph over DDS: the participant's nodes and their endpoints on ros_discovery_info
+        # (reliable, transient local, keep last 1), so that `ros2 node list` shows this node.
+        info_qos = Qos(
+            Policy.Reliability.Reliable(duration(milliseconds=100)),
+            Policy.Durability.TransientLocal,
+            Policy.History.KeepLast(1),
+            Policy.DataRepresentation(use_cdrv0_representation=True),
+        )
+        self._info_topic = Topic(self.participant, "ros_discovery_info", ParticipantEntitiesInfo)
+        self._info_writer = DataWriter(self.participant, self._info_topic, info_qos)
+        self._publish_graph()
+
+    def _publish_graph(self) -> None:
+        ns = "/" + self.namespace.strip("/")
+        node = NodeEntitiesInfo(
+            node_namespace=ns,
+            node_name=self.node_name,
+            reader_gid_seq=[Gid(list(g)) for g in self._readers],
+            writer_gid_seq=[Gid(list(g)) for g in self._writers],
+        )
+        self._info_writer.write(
+            ParticipantEntitiesInfo(gid=Gid(list(self.participant.guid.bytes)), node_entities_info_seq=[node])
+        )
 
     def _idl(self, msgtype: str) -> type[IdlStruct]:
         try:
@@ -284,11 +332,16 @@ class DdsTransport(Transport):
         return self._topics[name]
 
     def publisher(self, topic: str, msgtype: str, *, depth: int = 10) -> Publisher:
-        return _DdsPublisher(self, self.qualify(topic), msgtype, depth)
+        pub = _DdsPublisher(self, self.qualify(topic), msgtype, depth)
+        self._writers.append(pub._writer.guid.bytes)
+        self._publish_graph()
+        return pub
 
     def subscribe(self, topic: str, msgtype: str, callback: Callback, *, depth: int = 10) -> Subscription:
         sub = _DdsSubscription(self, self.qualify(topic), msgtype, callback, depth)
         self._subs.append(sub)
+        self._readers.append(sub._reader.guid.bytes)
+        self._publish_graph()
         return sub
 
     def describe(self) -> str:

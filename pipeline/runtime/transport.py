@@ -294,7 +294,8 @@ def open_transport(
     ``connect`` (zenoh endpoints, e.g. ``tcp/127.0.0.1:7447``, the rmw_zenoh router's default);
     ``config``: a zenoh JSON5 config file read first. DDS: Cyclone DDS on the network
     ``interface`` with unicast discovery of ``peers``; ``config``: a Cyclone DDS XML config used
-    instead. ``node_name`` names the node in the ROS graph (zenoh liveliness tokens).
+    instead. ``node_name`` names the node in the ROS graph (zenoh liveliness tokens, DDS
+    ``ros_discovery_info``).
     """
     if not 0 <= domain <= 232:
         raise ConfigError(f"ROS domain id must be in [0, 232], got {domain}")
@@ -313,7 +314,12 @@ def open_transport(
         from pipeline.runtime.dds_transport import DdsTransport
 
         return DdsTransport(
-            domain=domain, namespace=namespace, interface=interface, peers=peers, config=config
+            domain=domain,
+            namespace=namespace,
+            interface=interface,
+            peers=peers,
+            config=config,
+            node_name=node_name,
         )
     if kind == "memory":
         return MemoryTransport(domain=domain, namespace=namespace)
