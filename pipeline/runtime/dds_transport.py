@@ -1,4 +1,4 @@
-# mypy: disable-error-code="type-arg, assignment"
+# mypy: disable-error-code="type-arg, assignment, arg-type"
 # (cyclonedds annotations are runtime IDL markers: ``sequence[float64]`` is not a typing generic.)
 """DDS transport with ROS 2's names (Eclipse Cyclone DDS, the python binding ``cyclonedds``).
 
