@@ -122,7 +122,7 @@ class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::Diagnosti
 
 @dataclass
 class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
-    data: t.array[t.uint8, 16] = field(default_factory=lambda: [0] * 16)
+    data: t.array[t.uint8, 16] = field(default_factory=lambda: [0] * 16)  # type: ignore[valid-type]
 
 
 @dataclass
