@@ -426,6 +426,35 @@ def test_frames_on_another_clock_are_refused_and_the_arm_brakes():
         rig.node.close()
 
 
+def test_a_failing_transport_is_counted_not_raised(caplog):
+    class Failing(MemoryTransport):
+        def publisher(self, topic, msgtype, *, depth=10):
+            pub = super().publisher(topic, msgtype, depth=depth)
+            if topic == "joint_command":
+
+                def fail(payload):
+                    raise OSError("link down")
+
+                pub.publish = fail  # type: ignore[method-assign]
+            return pub
+
+    bus = MemoryTransport(domain=511)
+    node = Node(ConstantVelocity(np.zeros(7)), Failing(domain=511), LIMITS)
+    try:
+        pub = bus.publisher("joint_states", m.JOINT_STATE)
+        with caplog.at_level(logging.WARNING):
+            for k in range(5):
+                pub.publish(
+                    m.encode_joint_state(JointState(0.001 * (k + 1), np.zeros(7), np.zeros(7)), NAMES)
+                )
+        assert node.counts["publish_errors"] == 5 and node.counts["states"] == 5
+        assert sum("publishing joint_command failed" in r.message for r in caplog.records) == 1
+        assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+    finally:
+        node.close()
+        bus.close()
+
+
 # ------------------------------------------------------------------------------------ fuzz
 
 

@@ -496,7 +496,7 @@ class Node:
         for k in kinds:
             self.violations[k] += 1
         command = JointCommand(stamp=state.stamp, position=q, velocity=v)
-        self._cmd_pub.publish(messages.encode_command(command, self.joints))
+        self._send(command)
         done = self.clock()
         self.last_command = command
         self.counts["commands"] += 1
@@ -512,6 +512,15 @@ class Node:
             self.counts["rest_ticks"] += 1
             if self._stop_requested:
                 self._at_rest.set()
+
+    def _send(self, command: JointCommand) -> None:
+        """Publish ``command``; a transport failure is counted (``publish_errors``), not raised."""
+        try:
+            self._cmd_pub.publish(messages.encode_command(command, self.joints))
+        except Exception as e:
+            if not self.counts["publish_errors"]:
+                log.warning("publishing joint_command failed: %s (counted from now on)", e)
+            self.counts["publish_errors"] += 1
 
     def _pose_callback(self, name: str) -> Callable[[Received], None]:
         topic = obstacle_topic(name)
@@ -592,7 +601,7 @@ class Node:
                 hold = JointCommand(
                     self.last_state.stamp, self.last_command.position.copy(), np.zeros(len(self.joints))
                 )
-                self._cmd_pub.publish(messages.encode_command(hold, self.joints))
+                self._send(hold)
                 self.last_command = hold
                 self.counts["hold_commands"] += 1
             if self._stop_requested:  # no states to brake on: the stop ends here
@@ -641,6 +650,7 @@ class Node:
                 "state_timeouts",
                 "tracker_stops",
                 "controller_errors",
+                "publish_errors",
             ):
                 values[k] = self.counts[k]
             drops, viol = sum(self.drops.values()), sum(self.violations.values())
@@ -708,7 +718,11 @@ class Node:
                 break
             self.check_watchdogs(now)
             if now >= next_status:
-                self.publish_status()
+                try:
+                    self.publish_status()
+                except Exception as e:  # the loop (and its watchdog) must outlive a status failure
+                    self.counts["publish_errors"] += 1
+                    log.warning("publishing dodge/status failed: %s", e)
                 next_status += 1.0 / cfg.status_rate
                 if next_status < now:
                     next_status = now + 1.0 / cfg.status_rate
