@@ -193,6 +193,18 @@ def test_limits_and_config_are_checked():
         )
 
 
+def test_limits_from_a_built_in_arm():
+    from pipeline.robots.arm import load_arm
+
+    arm = load_arm("lwr4")
+    limits = JointLimits.from_arm(arm, np.arange(1.0, 8.0))
+    np.testing.assert_array_equal(limits.lower, arm.q_range[:, 0])
+    np.testing.assert_array_equal(limits.upper, arm.q_range[:, 1])
+    np.testing.assert_array_equal(limits.velocity, arm.speed_limits)
+    np.testing.assert_array_equal(limits.acceleration, np.arange(1.0, 8.0))
+    assert JointLimits.from_arm(arm, 10.0).acceleration.tolist() == [10.0] * 7
+
+
 # ------------------------------------------------------------------------------ the loop
 
 
