@@ -282,7 +282,8 @@ NODE_PROCESS = textwrap.dedent(
 )
 
 
-def test_zenoh_node_in_another_process_answers_a_raw_driver_and_stops_on_sigterm():
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_zenoh_node_in_another_process_answers_a_raw_driver_and_stops_on_a_signal(sig):
     port = free_port()
     child = subprocess.Popen(
         [sys.executable, "-c", NODE_PROCESS, str(port), "zenoh", "3"],
@@ -355,7 +356,7 @@ def test_zenoh_node_in_another_process_answers_a_raw_driver_and_stops_on_sigterm
         )
         assert np.median(rtt) < 0.02
 
-        child.send_signal(signal.SIGTERM)  # brakes to rest on our states, then exits 0
+        child.send_signal(sig)  # brakes to rest on our states, then exits 0
         n0 = len(commands)
         end = time.monotonic() + 10
         while child.poll() is None and time.monotonic() < end:
