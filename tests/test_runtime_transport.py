@@ -63,7 +63,7 @@ def test_qualify_follows_ros2_names():
     assert qualify("joint_states", "arm") == "/arm/joint_states"
     assert qualify("obstacles/box/pose", "/lab/arm/") == "/lab/arm/obstacles/box/pose"
     assert qualify("/clock", "arm") == "/clock"
-    for bad in ("", "9lives", "a//b", "a/", "a-b"):
+    for bad in ("", "9lives", "a//b", "a/", "a-b", "~/private"):
         with pytest.raises(ConfigError):
             qualify(bad)
     with pytest.raises(ConfigError, match="unknown transport"):
@@ -128,6 +128,9 @@ def test_memory_transport_delivers_with_the_senders_type():
     a.publisher("/ns/x", m.POSE_STAMPED).publish(b"\x00\x01\x00\x00")
     a.publisher("x", m.JOINT_STATE).publish(b"nothing for /x")  # another topic
     assert len(got) == 1 and got[0].msgtype == m.POSE_STAMPED and got[0].sequence == 1
+    msg = STOCK.deserialize_cdr(m.encode_target(np.ones(3), 1.0), m.POSE_STAMPED)
+    a.publisher("/ns/x", m.POSE_STAMPED).publish(msg)  # a rosbags message object is serialized
+    assert m.decode_target(got[-1].payload) == (1.0, pytest.approx(np.ones(3)))
     a.close()
     b.close()
 

@@ -54,7 +54,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 TransportKind = Literal["zenoh", "dds", "memory"]
-_NAME = re.compile(r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+_NAME = re.compile(r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 
 
 @dataclass(frozen=True, slots=True)
