@@ -201,11 +201,11 @@ class _ZenohSubscription(Subscription):
     ) -> None:
         self.topic, self.msgtype = topic, msgtype
         self.token_key = transport._token("MS", (topic, msgtype, depth))
+        self._callback = callback
+        self._closed = False
         prefix = f"{transport.domain}/{topic.strip('/')}"
         # Any type on this topic (two more chunks: type, hash), so that wrong types are seen and counted.
         self._sub = transport.session.declare_subscriber(f"{prefix}/*/*", self._on_sample)
-        self._callback = callback
-        self._closed = False
 
     def _on_sample(self, sample: Any) -> None:
         arrival = time.monotonic()
