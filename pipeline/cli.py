@@ -154,6 +154,7 @@ def fit(
 class ShapeKind(str, Enum):
     ellipsoid = "ellipsoid"
     superquadric = "superquadric"
+    capsule = "capsule"
 
 
 @command

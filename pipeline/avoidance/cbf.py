@@ -46,12 +46,12 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from pipeline.avoidance.kernels import gamma_term
 from pipeline.avoidance.layout import obstacle_row
 from pipeline.avoidance.modulation import Scene
 from pipeline.avoidance.obstacle import Obstacle
 from pipeline.config import require
 from pipeline.errors import DataError
+from pipeline.geometry.shapes import shape_term
 
 __all__ = [
     "CBFConfig",
@@ -416,11 +416,15 @@ def rows_kernel(
             r[i] = x[i] - P[k, o.c + i]
         g = 0.0
         m = 0.0
+        kind = P[k, o.kind]
+        hl = P[k, o.half_length]
         for j in range(d):
             xt = 0.0
             for i in range(d):
                 xt += P[k, o.R + i * d + j] * r[i]
-            gu, gl[j] = gamma_term(xt, P[k, o.scale + j], P[k, o.umax + j], int(P[k, o.p + j]))
+            gu, gl[j] = shape_term(
+                kind, j == d - 1, xt, P[k, o.scale + j], P[k, o.umax + j], int(P[k, o.p + j]), hl
+            )
             g += gu
             if abs(gl[j]) > m:
                 m = abs(gl[j])

@@ -6,7 +6,9 @@ per-call overhead. ``fastmath`` stays off (no reassociation, NaN/inf semantics k
 first use and cached on disk (``cache=True``); :func:`warmup` compiles ahead of a control loop.
 
 Obstacles come packed as rows of ``P`` (K, width), layout :func:`pipeline.avoidance.layout.obstacle_row`
-(its offsets are frozen into the kernels as constants).
+(its offsets are frozen into the kernels as constants). Γ and its gradient are the shape model's
+(:func:`pipeline.geometry.shapes.shape_term`, dispatching on the row's ``kind``); ``odd_power`` and
+``gamma_term`` are re-exported from there for existing callers.
 """
 
 from __future__ import annotations
@@ -18,44 +20,11 @@ from numba import njit
 
 from pipeline.avoidance.layout import obstacle_row
 from pipeline.avoidance.layout import scratch_size as _scratch_size
+from pipeline.geometry.shapes import gamma_term, odd_power, shape_term
+
+__all__ = ["DIMS", "gamma_term", "modulate_batch_kernel", "modulate_point_kernel", "odd_power", "warmup"]
 
 _TANGENT_EPS = 1e-9
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def odd_power(u: float, p: int) -> float:
-    """``u ** (p − 1)`` for an even integer ``p >= 2``: ``u (u²)^((p−2)/2)``, exponent bits as selects
-    (branch free for p <= 16; a generic ``**`` here makes the whole loop several times slower)."""
-    e = (p - 2) >> 1
-    b = u * u
-    r = u
-    r *= b if e & 1 else 1.0
-    b *= b
-    r *= b if e & 2 else 1.0
-    b *= b
-    r *= b if e & 4 else 1.0
-    if e >= 8:
-        b *= b
-        e >>= 3
-        while e > 0:
-            if e & 1:
-                r *= b
-            b *= b
-            e >>= 1
-    return r
-
-
-@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
-def gamma_term(xt: float, sc: float, um: float, p: int) -> tuple[float, float]:
-    """Axis ``j``'s term of Γ (eq. 2) and of its local gradient at the local coordinate ``xt`` [m]:
-    ``u = clip(xt / sc, ±um)`` (``sc`` = η a_j [m], ``um`` the overflow clip), ``(u^p, p u^(p−1) / sc)``."""
-    u = xt / sc
-    if u > um:
-        u = um
-    elif u < -um:
-        u = -um
-    up = odd_power(u, p)
-    return up * u, p * up / sc
 
 
 # ----------------------------------------------------------------------------- the steps of Algorithm 1
@@ -87,11 +56,13 @@ def _obstacle_geometry(P, X, p, k, d, o, S, s):  # type: ignore[no-untyped-def]
     g = 0.0
     m = 0.0
     ss2 = 0.0
+    kind = P[k, o.kind]
+    hl = P[k, o.half_length]
     for j in range(d):
         xt = 0.0
         for i in range(d):
             xt += P[k, o.R + i * d + j] * S[sr + i]  # (Rᵀ r)_j
-        gu, gj = gamma_term(xt, P[k, o.scale + j], P[k, o.umax + j], int(P[k, o.p + j]))
+        gu, gj = shape_term(kind, j == d - 1, xt, P[k, o.scale + j], P[k, o.umax + j], int(P[k, o.p + j]), hl)
         g += gu
         S[st + j] = gj  # local gradient
         ss2 += gj * gj

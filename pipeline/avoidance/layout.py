@@ -8,7 +8,12 @@ The obstacle row (:func:`obstacle_row`, a :class:`pipeline.packed.PackedLayout`)
 skew matrix, row major (d², so that ``ω × r = W r`` in any dimension) · ``tail`` (1.0 = tail
 effect on) · ``tau`` extraction time [s] · ``exit`` index of the shortest scaled axis (the exit
 direction at the centre, where ∇Γ = 0) · ``umax`` (d) the bound ``10^(250/p_i)`` on ``|x̃_i/(η_i a_i)|``
-that keeps Γ and ∇Γ finite at any finite point (it changes Γ only beyond ~10^15 half axes).
+that keeps Γ and ∇Γ finite at any finite point (it changes Γ only beyond ~10^15 half axes) · ``kind``
+the shape kind's code (:mod:`pipeline.geometry.shapes`: 0 superquadric, 1 capsule) · ``half_length``
+L [m] of a capsule's segment along its last local axis (0 for a superquadric).
+
+For a capsule ``scale`` is ``η r`` per axis and ``p`` is 2 on every axis: its Γ is the same sum of
+terms on the axis coordinates ``w`` of :func:`pipeline.geometry.shapes.axis_coordinate`.
 
 The kernels get the offsets as :class:`RowOffsets` (``obstacle_row(d).offsets``, a namedtuple of
 ints): as an argument (the CBF kernels) or frozen as a compile-time constant (the modulation
@@ -28,6 +33,7 @@ import functools
 import numpy as np
 import numpy.typing as npt
 
+from pipeline.geometry.shapes import CAPSULE, SUPERQUADRIC, umax
 from pipeline.packed import PackedLayout
 
 __all__ = ["ROW_FIELDS", "RowOffsets", "obstacle_row", "pack_row", "row_width", "scratch_size"]
@@ -46,6 +52,8 @@ ROW_FIELDS: tuple[tuple[str, str | int], ...] = (
     ("tau", 1),
     ("exit", 1),
     ("umax", "d"),
+    ("kind", 1),
+    ("half_length", 1),
 )
 
 #: offsets of the obstacle row's fields and its ``width``, as a namedtuple of ints (a numba
@@ -71,10 +79,14 @@ def pack_row(
     sigma: float,
     tail: bool = False,
     tau: float = 0.1,
+    kind: int = SUPERQUADRIC,
+    half_length: float = 0.0,
 ) -> np.ndarray:
     """A packed obstacle row (width,) with zero twist: centre ``c`` (d,) [m], world-from-obstacle
-    ``rotation`` (d, d), scaled half axes ``scale`` = η a (d,) [m], even ``powers`` (d,), ``rho``,
-    ``sigma``, tail effect, extraction time ``tau`` [s]; ``exit`` and ``umax`` derived."""
+    ``rotation`` (d, d), scaled half axes ``scale`` = η a (d,) [m] (a capsule: η r), even ``powers``
+    (d,) (a capsule: all 2), ``rho``, ``sigma``, tail effect, extraction time ``tau`` [s], the shape
+    ``kind`` code and a capsule's ``half_length`` L [m]; ``exit`` (the shortest scaled axis; a
+    capsule's shortest radial axis: its own axis has no exit at the segment) and ``umax`` derived."""
     c = np.asarray(center, dtype=float).reshape(-1)
     d = c.shape[0]
     lay = obstacle_row(d)
@@ -89,8 +101,10 @@ def pack_row(
     row[lay.slice("sigma")] = float(sigma)
     row[lay.slice("tail")] = 1.0 if tail else 0.0
     row[lay.slice("tau")] = float(tau)
-    row[lay.slice("exit")] = float(np.argmin(sc))
-    row[lay.slice("umax")] = 10.0 ** (250.0 / p)
+    row[lay.slice("exit")] = float(np.argmin(sc[:-1]) if kind == CAPSULE else np.argmin(sc))
+    row[lay.slice("umax")] = umax(p)
+    row[lay.slice("kind")] = float(kind)
+    row[lay.slice("half_length")] = float(half_length)
     return row
 
 

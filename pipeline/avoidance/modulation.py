@@ -45,6 +45,7 @@ import numpy.typing as npt
 from pipeline.avoidance.layout import obstacle_row, scratch_size
 from pipeline.avoidance.obstacle import Obstacle
 from pipeline.errors import DataError
+from pipeline.geometry.shapes import local_gamma_and_gradient
 
 #: Default strength of the tangential slide that removes boundary equilibria (0 = off).
 SLIDE = 0.1
@@ -187,10 +188,15 @@ def modulate_numpy(scene: Scene, X: np.ndarray, F: np.ndarray) -> np.ndarray:
     V = np.empty((K, N, d))
     for k in range(K):
         r = X - o["c"][k]
-        u = np.clip((r @ o["R"][k]) / o["scale"][k], -o["umax"][k], o["umax"][k])  # x̃ / (η a)
-        up = u ** (o["p"][k] - 1.0)
-        G[k] = np.sum(up * u, axis=1)  # Γ
-        gl = o["p"][k] * up / o["scale"][k]  # ∇Γ in the obstacle frame
+        # Γ and ∇Γ in the obstacle frame: the shape model's numpy twin (any kind)
+        G[k], gl = local_gamma_and_gradient(
+            int(o["kind"][k]),
+            r @ o["R"][k],
+            o["scale"][k],
+            o["p"][k],
+            float(o["half_length"][k]),
+            o["umax"][k],
+        )
         m = np.max(np.abs(gl), axis=1)
         ok = (m > 0) & np.isfinite(m)
         gs = gl / np.where(ok, m, 1.0)[:, None]

@@ -1,6 +1,7 @@
 """A moving, rotating obstacle for the DS modulation (Khansari-Zadeh & Billard 2012, Sec. II–III).
 
-An :class:`Obstacle` couples a convex Γ-envelope (:class:`pipeline.geometry.Superquadric`) with
+An :class:`Obstacle` couples a convex Γ-envelope of any shape kind (:class:`pipeline.geometry.Superquadric`,
+:class:`pipeline.geometry.Capsule`; their Γ is the shape model of :mod:`pipeline.geometry.shapes`) with
 its current pose, its rigid-body velocity and the modulation parameters of Algorithm 1:
 safety factor η, reactivity ρ, tail effect κ and the velocity decay σ of eq. 10. It is an
 immutable value: a new pose is a new obstacle (:meth:`Obstacle.advanced`, :meth:`Obstacle.at_pose`).
@@ -22,6 +23,8 @@ import numpy.typing as npt
 
 from pipeline.avoidance.layout import obstacle_row, pack_row
 from pipeline.errors import DataError
+from pipeline.geometry.capsule import Capsule
+from pipeline.geometry.shapes import local_gamma_and_gradient
 from pipeline.geometry.superquadric import Superquadric, rotation_matrix
 
 
@@ -49,14 +52,16 @@ class Obstacle:
 
     Parameters
     ----------
-    shape : the envelope (half axes ``a`` [m], even powers ``p``); its own pose is the default pose.
+    shape : the envelope, a :class:`Superquadric` (half axes ``a`` [m], even powers ``p``) or a
+        :class:`Capsule` (radius, half length [m]); its own pose is the default pose.
     position : (d,) reference point ``c`` [m] in the world frame (default: ``shape.position``).
     orientation : angle [rad] in 2D, unit quaternion ``(w, x, y, z)`` in 3D, None for axis aligned
         (default: ``shape.orientation``).
     linear_velocity : (d,) ``v_L`` [m/s] of the reference point (default 0).
     angular_velocity : ω, a scalar [rad/s] in 2D, a 3-vector [rad/s] in the world frame in 3D
         (default 0; only 0 for d > 3).
-    safety_factor : η >= 1, scalar or one value per axis: Γ uses the half axes ``η_i a_i``.
+    safety_factor : η >= 1, scalar or one value per axis: Γ uses the half axes ``η_i a_i`` (a
+        capsule: the radius ``η_i r``; its segment keeps its length).
     reactivity : ρ > 0; ``λ = 1 ∓ w/|Γ|^(1/ρ)``: larger ρ deflects earlier (Algorithm 1, with the
         ``1/ρ`` of the precursor paper and the reference code; see docs/avoidance.md).
     tail_effect : κ = 1 when True. When False (κ = 0) the normal eigenvalue is 1 once the relative
@@ -75,7 +80,7 @@ class Obstacle:
     omega : angular velocity: (1,) in 2D, (3,) in 3D [rad/s].
     """
 
-    shape: Superquadric
+    shape: Superquadric | Capsule
     position: Any = None
     orientation: Any = None
     linear_velocity: Any = None
@@ -97,8 +102,10 @@ class Obstacle:
     _W: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.shape, Superquadric):
-            raise DataError(f"an obstacle needs a Superquadric shape, got {type(self.shape).__name__}")
+        if not isinstance(self.shape, Superquadric | Capsule):
+            raise DataError(
+                f"an obstacle needs a Superquadric or Capsule shape, got {type(self.shape).__name__}"
+            )
         d = self.shape.dim
         position = self.shape.position if self.position is None else self.position
         orientation = self.shape.orientation if self.orientation is None else self.orientation
@@ -147,16 +154,19 @@ class Obstacle:
         object.__setattr__(self, "eta", eta)
         object.__setattr__(self, "velocity", v)
         object.__setattr__(self, "omega", om)
-        scale = eta * np.asarray(self.shape.half_axes, float)
+        axes = np.asarray(self.shape.term_axes, float)
+        scale = eta * axes
         static = pack_row(
             c,
             R,
             scale,
-            np.asarray(self.shape.powers, float),
+            np.asarray(self.shape.term_powers, float),
             self.reactivity,
             self.sigma,
             self.tail_effect,
             self.extraction_time,
+            kind=self.shape.kind_code,
+            half_length=self.shape.half_length,
         )
         row = static.copy()
         lay = obstacle_row(d)
@@ -165,8 +175,8 @@ class Obstacle:
         row.setflags(write=False)
         static.setflags(write=False)
         object.__setattr__(self, "_row", row)
-        object.__setattr__(self, "_a", np.asarray(self.shape.half_axes, float))
-        object.__setattr__(self, "_p", np.asarray(self.shape.powers, np.int64))
+        object.__setattr__(self, "_a", axes)
+        object.__setattr__(self, "_p", np.asarray(self.shape.term_powers, np.int64))
         object.__setattr__(self, "_W", skew(om, d))
         object.__setattr__(self, "_row_static", static)
 
@@ -180,6 +190,11 @@ class Obstacle:
         """Scaled half axes ``η a`` (d,) [m]."""
         return self._row[obstacle_row(self.dim).slice("scale")]
 
+    @property
+    def exit_axis(self) -> int:
+        """The local axis along which a point at Γ's minimum (∇Γ = 0) leaves (the row's ``exit``)."""
+        return int(self._row[obstacle_row(self.dim).slice("exit")][0])
+
     def row(self, dynamic: bool = True) -> np.ndarray:
         """Packed read-only row for the kernels; ``dynamic=False`` zeroes the velocities."""
         return self._row if dynamic else self._row_static
@@ -191,15 +206,19 @@ class Obstacle:
 
     def gamma(self, x: npt.ArrayLike, safety: bool = True) -> np.ndarray:
         """Γ(x) of the envelope with (``safety=True``) or without the safety factor."""
-        u = self.to_local(x) / ((self.eta if safety else 1.0) * self._a)
-        return np.sum(u**self._p, axis=-1)
+        return self.local_gamma(self.to_local(x), safety)
 
     def gammas(self, x: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(Γ without, Γ with the safety factor) at (d,) or (N, d) points, from one transform."""
         xt = self.to_local(x)
-        return np.sum((xt / self._a) ** self._p, axis=-1), np.sum(
-            (xt / (self.eta * self._a)) ** self._p, axis=-1
-        )
+        return self.local_gamma(xt, False), self.local_gamma(xt, True)
+
+    def local_gamma(self, xt: npt.ArrayLike, safety: bool = True) -> np.ndarray:
+        """Γ at points ``xt`` (..., d) given in the obstacle frame [m], with or without the safety
+        factor, by the shape model's numpy twin (:func:`pipeline.geometry.shapes.local_gamma_and_gradient`)."""
+        eta = self.eta if safety else 1.0
+        scale = np.broadcast_to(np.asarray(eta, float) * self._a, (self.dim,))
+        return local_gamma_and_gradient(self.shape.kind_code, xt, scale, self._p, self.shape.half_length)[0]
 
     def gamma_and_gradient(self, x: npt.ArrayLike, safety: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Γ(x) and the world-frame gradient ∇Γ(x) of the posed envelope."""

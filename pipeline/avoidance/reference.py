@@ -4,8 +4,9 @@ For each point and obstacle it builds ``E = [n, e_1 … e_{d−1}]`` with the pa
 ``e_j = −n_{j+1} ê_1 + n_1 ê_{j+1}`` (orthogonal to ``n``, singular where ``n_1 = 0``), the
 diagonal ``D = diag(λ_1, λ_t, …, λ_t)`` and ``M_k = E D E⁻¹`` by a linear solve, exactly as printed
 in the paper — the fast paths use the basis-free identity instead. It uses the envelope's own
-Γ and gradient (:meth:`pipeline.geometry.Superquadric.gamma_and_gradient`), so it checks the packed
-kernels independently. Slow (a Python loop over points): for tests and the benchmark's ratio.
+Γ and gradient (:meth:`pipeline.geometry.Superquadric.gamma_and_gradient`,
+:meth:`pipeline.geometry.Capsule.gamma_and_gradient`: the numpy twins of the shape model,
+:mod:`pipeline.geometry.shapes`), so it checks the packed kernels independently. Slow (a Python loop over points): for tests and the benchmark's ratio.
 
 ``receding_test="centre"`` switches the κ = 0 test for an obstacle's own motion to the paper's
 ``v_k · (x − c) < 0``, to show that it lets a spinning elongated obstacle penetrate.
@@ -82,7 +83,7 @@ def _one(
         if norm > 0:
             nk = grad / norm
         else:  # the centre: exit along the shortest scaled axis
-            nk = ob.rotation[:, int(np.argmin(ob.scale))]
+            nk = ob.rotation[:, ob.exit_axis]
         grads.append(norm)
         normals.append(nk)
         vels.append(ob.point_velocity(x) if dynamic else np.zeros(d))

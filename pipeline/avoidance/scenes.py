@@ -86,8 +86,6 @@ def rollout(
     g_true = np.full((K, N), np.inf)
     g_env = np.full((K, N), np.inf)
     scene = Scene(obstacles, dynamic=dynamic, slide=slide)
-    a = [np.asarray(ob.shape.half_axes, float) for ob in obstacles]
-    p = [np.asarray(ob.shape.powers, np.int64) for ob in obstacles]
 
     def record(xc: np.ndarray, t: float) -> None:
         for k, ob in enumerate(obstacles):
@@ -95,8 +93,8 @@ def rollout(
             if t > 0:
                 scene.set_state(k, position=c, rotation=R)
             xt = (xc - c) @ R
-            np.minimum(g_true[k], np.sum((xt / a[k]) ** p[k], axis=1), out=g_true[k])
-            np.minimum(g_env[k], np.sum((xt / (ob.eta * a[k])) ** p[k], axis=1), out=g_env[k])
+            np.minimum(g_true[k], ob.local_gamma(xt, safety=False), out=g_true[k])
+            np.minimum(g_env[k], ob.local_gamma(xt, safety=True), out=g_env[k])
 
     record(x, 0.0)
     for i in range(steps):

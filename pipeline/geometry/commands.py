@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import DataError
+from pipeline.geometry.capsule import Capsule
 from pipeline.geometry.clouds import Cloud, read_cloud
 from pipeline.geometry.envelope import REFERENCES, EnvelopeFit, fit_envelope
 from pipeline.geometry.io import save_envelope
@@ -101,9 +102,13 @@ def _summary(
         lines.append(
             f"robust mode: dropped {st['trimmed']} outliers ({trim:.3g}); the other {st['points_used']} are inside"
         )
+    orient = _fmt(s.orientation) if s.orientation is not None else "none"
+    if isinstance(s, Capsule):
+        what = f"capsule: radius {s.radius:.4g} m, half length {s.half_length:.4g} m, axis {_fmt(st['axis'])}"
+    else:
+        what = f"{s.kind}: half axes {_fmt(s.half_axes)} m, powers {tuple(s.powers or ())}"
     lines += [
-        f"{s.kind}: half axes {_fmt(s.half_axes)} m, powers {tuple(s.powers or ())}, "
-        f"reference point ({reference}) {_fmt(s.center)} m, orientation {_fmt(s.orientation) if s.orientation is not None else 'none'}",
+        f"{what}, reference point ({reference}) {_fmt(s.center)} m, orientation {orient}",
         f"tightness {st['tightness']:.3f} = volume {st['volume_above_base'] or st['volume']:.4g} m^{c.dim}"
         + (" (part above the base)" if reference == "base" else "")
         + f" / convex hull {st['hull_volume']:.4g} m^{c.dim} ({st['hull_vertices']} vertices)",

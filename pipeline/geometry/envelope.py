@@ -1,12 +1,15 @@
 """Convex Γ-envelopes fitted to obstacle point clouds, with a containment guarantee.
 
-Two families (Khansari-Zadeh & Billard 2012, Sec. II, the Γ of eq. (2) with η = 1):
+Three families (Khansari-Zadeh & Billard 2012, Sec. II, the Γ of eq. (2) with η = 1, and the
+capsule of :mod:`pipeline.geometry.shapes`):
 
 * **ellipsoid** — the minimum-volume enclosing ellipsoid (:mod:`pipeline.geometry.mvee`);
 * **superquadric** — a frame among candidates (:mod:`pipeline.geometry.frames`), even powers
   ``p_i`` in 2..``max_power`` per axis and, for each choice, the half axes of least volume with
   **every point inside** (:mod:`pipeline.geometry.half_axes`). The tightest candidate wins (the
-  MVEE itself is one candidate).
+  MVEE itself is one candidate);
+* **capsule** — a capped cylinder along the cloud's principal axis, the tightest radius and half
+  length with every point inside (:mod:`pipeline.geometry.capsule_fit`).
 
 :func:`fit_envelope` runs the steps of docs/geometry.md ("How the envelopes are fitted") in order:
 checks and optional trimming, convex hull, MVEE, superquadric search, containment verification
@@ -29,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pipeline.errors import DataError, FitError
+from pipeline.geometry.capsule import Capsule
 from pipeline.geometry.containment import check_points, convex_hull, trim_outliers, verify_containment
 from pipeline.geometry.frames import candidate_frames, local_coordinates, proper_rotation
 from pipeline.geometry.half_axes import (
@@ -65,7 +69,7 @@ __all__ = [
     "verify_containment",
 ]
 
-SHAPES = ("superquadric", "ellipsoid")
+SHAPES = ("superquadric", "ellipsoid", "capsule")
 REFERENCES = ("centre", "base")
 
 #: ``progress(done, total, label)``, called between the steps of a fit.
@@ -76,7 +80,7 @@ Progress = Callable[[int, int, str], None]
 class EnvelopeFit:
     """A fitted envelope and its statistics (JSON-able ``stats``)."""
 
-    shape: Superquadric
+    shape: Superquadric | Capsule
     stats: dict[str, Any] = field(default_factory=dict)
 
 
@@ -107,7 +111,9 @@ def fit_envelope(
     Parameters
     ----------
     points : (N, d) [m], d >= 2, finite; N >= d + 1 and not all on a hyperplane.
-    shape : ``"superquadric"`` (default; powers per axis from 2..max_power) or ``"ellipsoid"``.
+    shape : ``"superquadric"`` (default; powers per axis from 2..max_power), ``"ellipsoid"`` or
+        ``"capsule"`` (:func:`pipeline.geometry.capsule_fit.fit_capsule`; reference ``"centre"``, no
+        ``powers``).
     max_power : largest even power tried (2..16).
     powers : (d,) fixed even powers (e.g. the paper's box ``(2, 2, 4)``): only the half axes (and the
         frame) are fitted; ``max_power`` is then ignored.
@@ -124,6 +130,17 @@ def fit_envelope(
     """
     t0 = time.perf_counter()
     _check_choices(shape, reference, max_power)
+    if shape == "capsule":
+        if reference != "centre":
+            raise DataError(
+                "a capsule's reference point is its centre; --reference base is for superquadrics"
+            )
+        if powers is not None:
+            raise DataError("--powers does not apply to a capsule")
+        from pipeline.geometry.capsule_fit import fit_capsule
+
+        capsule, cstats = fit_capsule(points, trim=trim, frame=frame, where=where)
+        return EnvelopeFit(capsule, cstats)
     P = check_points(points, where)
     n_in, d = P.shape
     fixed = _fixed_powers(powers, d, shape)
@@ -176,7 +193,7 @@ def fit_envelope(
 def _check_choices(shape: str, reference: str, max_power: Any) -> None:
     """Refuse (DataError) an unknown ``shape`` or ``reference`` and a ``max_power`` outside 2..16 or odd."""
     if shape not in SHAPES:
-        raise DataError(f"unknown shape {shape!r}; use 'superquadric' or 'ellipsoid'")
+        raise DataError(f"unknown shape {shape!r}; use 'superquadric', 'ellipsoid' or 'capsule'")
     if reference not in REFERENCES:
         raise DataError(f"unknown reference {reference!r}; use one of {', '.join(REFERENCES)}")
     if not (isinstance(max_power, int | np.integer) and 2 <= max_power <= 16 and max_power % 2 == 0):

@@ -9,6 +9,11 @@ Layout (top level; :meth:`Superquadric.from_json` reads the shape fields directl
      "fit": {"tightness", "volume", "hull_volume", "gamma_max", "margin", "points_used", "trimmed", ...}}
 
 ``Γ(x) = Σ_i (x̃_i / a_i)^{p_i}`` with ``x̃ = Rᵀ (x − position)``; every fitted point has ``Γ <= 1``.
+
+A capsule (``pipeline envelope --shape capsule``) has ``"kind": "capsule"`` and, instead of
+``half_axes`` and ``powers``, ``"radius"`` r (m) and ``"half_length"`` h (m) of its axis segment along
+the local z axis (the third column of ``orientation``'s rotation); ``position`` is its centre,
+``reference`` is ``"centre"``: ``Γ = (dist(x̃, segment) / r)²`` (:mod:`pipeline.geometry.capsule`).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import Any
 from pipeline.artifacts import load_json, make_header, save_json
 from pipeline.errors import SchemaError
 from pipeline.geometry.envelope import EnvelopeFit
+from pipeline.geometry.kinds import Shape, shape_from_json
 from pipeline.geometry.superquadric import Superquadric
 
 
@@ -45,11 +51,12 @@ def save_envelope(
     return save_json(path, envelope_document(fit, params, inputs))
 
 
-def load_envelope(path: str | os.PathLike[str]) -> tuple[Superquadric, dict[str, Any]]:
-    """Read an ``envelope/1`` file: ``(shape, whole document)``; errors name the file."""
+def load_envelope(path: str | os.PathLike[str]) -> tuple[Shape, dict[str, Any]]:
+    """Read an ``envelope/1`` file: ``(shape, whole document)`` (a :class:`Superquadric` or a
+    :class:`~pipeline.geometry.capsule.Capsule` by its ``kind``); errors name the file."""
     doc = load_json(path, schema="envelope")
-    shape = Superquadric.from_json(doc, where=str(path))
+    shape = shape_from_json(doc, where=str(path))
     kind = doc.get("kind")
-    if kind is not None and kind != shape.kind:
+    if isinstance(shape, Superquadric) and kind is not None and kind != shape.kind:
         raise SchemaError(f"{path}: kind {kind!r} does not match its powers {list(shape.powers or ())}")
     return shape, doc

@@ -43,6 +43,30 @@ def sample_box_surface(
     return pts
 
 
+def sample_capsule_surface(
+    radius: float,
+    half_length: float,
+    n: int,
+    noise: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """``n`` points (n, 3) [m] uniformly by area on a capsule's surface, plus noise: radius ``r``,
+    half length ``h`` of its axis segment along z, centred at the origin (cylinder ``2πr·2h``, the
+    two hemispherical caps ``4πr²``). ``noise``: standard deviation [m] of isotropic Gaussian noise."""
+    rng = rng or np.random.default_rng(0)
+    r, h = float(radius), float(half_length)
+    on_side = rng.random(n) < (4 * np.pi * r * h) / (4 * np.pi * r * h + 4 * np.pi * r * r)
+    theta = rng.uniform(0.0, 2 * np.pi, n)
+    side = np.stack([r * np.cos(theta), r * np.sin(theta), rng.uniform(-h, h, n)], axis=1)
+    v = rng.normal(size=(n, 3))
+    caps = r * v / np.linalg.norm(v, axis=1, keepdims=True)
+    caps[:, 2] += np.where(caps[:, 2] >= 0, h, -h)
+    pts = np.where(on_side[:, None], side, caps)
+    if noise > 0:
+        pts += rng.normal(0.0, noise, size=pts.shape)
+    return pts  # type: ignore[no-any-return]
+
+
 def yaw_matrix(yaw: float) -> np.ndarray:
     """Rotation (3, 3) about +z by ``yaw`` [rad]."""
     c, s = np.cos(yaw), np.sin(yaw)

@@ -20,7 +20,20 @@ import numpy as np
 import numpy.typing as npt
 
 from pipeline.errors import DataError
+from pipeline.geometry.shapes import SUPERQUADRIC, int_power, local_gamma_and_gradient
 from pipeline.so3 import matrix_to_quat, quat_to_matrix
+
+__all__ = [
+    "Ellipsoid",
+    "Superquadric",
+    "angle_to_matrix",
+    "int_power",
+    "log_volume",
+    "matrix_to_quaternion",
+    "orientation_from_matrix",
+    "quaternion_to_matrix",
+    "rotation_matrix",
+]
 
 #: Rotation matrix of unit quaternions ``(w, x, y, z)``: (4,) -> (3, 3), (..., 4) -> (..., 3, 3)
 #: (:func:`pipeline.so3.quat_to_matrix`, the project's one SO(3) module).
@@ -65,26 +78,6 @@ def rotation_matrix(orientation: Any, dim: int) -> np.ndarray:
     raise DataError(
         f"orientation is only defined in 2D and 3D (dimension {dim}); use None for axis-aligned shapes"
     )
-
-
-def int_power(u: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``u ** p`` column-wise for non-negative integer powers ``p`` (d,) by repeated squaring.
-
-    Same shape as ``u`` (..., d); about 3x faster than ``np.power`` with an integer array exponent.
-    """
-    out = np.empty_like(u)
-    for i, e in enumerate(np.asarray(p).tolist()):
-        b = u[..., i]
-        r = np.ones_like(b)
-        e = int(e)
-        while e:
-            if e & 1:
-                r = r * b
-            e >>= 1
-            if e:
-                b = b * b
-        out[..., i] = r
-    return out
 
 
 def log_volume(a: npt.ArrayLike, p: npt.ArrayLike) -> float:
@@ -159,6 +152,21 @@ class Superquadric:
     def kind(self) -> str:
         return "ellipsoid" if np.all(self._p == 2) else "superquadric"
 
+    # the shape model's view (pipeline.geometry.shapes): Γ = Σ (x̃_j / (η_j a_j))^(p_j)
+    kind_code = SUPERQUADRIC
+    #: a superquadric has no axis segment (the capsule's ``half_length``)
+    half_length = 0.0
+
+    @property
+    def term_axes(self) -> np.ndarray:
+        """The per-axis lengths the safety factor multiplies (d,) [m]: the half axes."""
+        return self._a
+
+    @property
+    def term_powers(self) -> np.ndarray:
+        """Powers of Γ's terms (d,)."""
+        return self._p
+
     @property
     def rotation(self) -> np.ndarray:
         """World-from-local rotation matrix (d, d)."""
@@ -198,10 +206,7 @@ class Superquadric:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Γ(x) and its world-frame gradient ∇Γ(x) (same shape as ``x``)."""
         scale = np.asarray(safety_factor, float) * self._a
-        u = self.to_local(x) / scale
-        up = int_power(u, self._p - 1)
-        g = np.sum(up * u, axis=-1)
-        grad_local = self._p * up / scale
+        g, grad_local = local_gamma_and_gradient(SUPERQUADRIC, self.to_local(x), scale, self._p)
         return g, grad_local @ self._R.T
 
     def gradient(self, x: npt.ArrayLike, safety_factor: npt.ArrayLike = 1.0) -> np.ndarray:

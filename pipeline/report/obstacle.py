@@ -1,11 +1,14 @@
 """The box and its Γ envelope as a run used them: shape, safety factor η, reference-point offset.
 
 Read from the run's ``run.json`` when it says (``shape`` as an ``envelope/1`` object or a path,
-``config.box.size``, ``config.avoidance.eta``), else the paper's values (docs/simulation.md):
-box 0.11 x 0.33 x 0.23 m, envelope ``a = (0.055, 0.165, 0.23)``, ``p = (2, 2, 4)``,
-``η = (3.5, 2.0, 1.5)``, reference point (``"reference": "base"``) on the table under the box
-centre, i.e. at ``(0, 0, -h/2)`` in the box body frame (the body frame is at the box's centre);
-``"reference": "centre"`` puts it at the centre.
+``config.box.size``, ``config.avoidance.eta``, ``max_power``, ``anchor``), else the paper's values
+(:mod:`pipeline.geometry.paper`: box 0.11 x 0.33 x 0.23 m, envelope ``a = (0.055, 0.165, 0.23)``,
+``p = (2, 2, 4)``, ``η = (3.5, 2.0, 1.5)``, reference point on the table under the box centre). The
+envelope goes into the box's body frame by the simulation's own rules,
+:func:`pipeline.geometry.body_frame.envelope_in_body_frame` (axes matched to the box, the power
+cap, ``reference`` base/centre — a file without one is ``"centre"``, as in the simulation — and the
+paper's re-anchoring; a capsule lies along the body's y axis): the page draws the envelope where
+the trial put it.
 """
 
 from __future__ import annotations
@@ -19,20 +22,32 @@ import numpy as np
 
 from pipeline.artifacts import load_json
 from pipeline.errors import DataError
+from pipeline.geometry.body_frame import envelope_in_body_frame
+from pipeline.geometry.capsule import Capsule
+from pipeline.geometry.paper import (
+    ANCHORS,
+    DEFAULT_ANCHOR,
+    DEFAULT_MAX_POWER,
+    PAPER_BOX_SIZE,
+    PAPER_ENVELOPE,
+    PAPER_ETA,
+)
 from pipeline.geometry.superquadric import Superquadric
 from pipeline.report.hooks import EnvelopeMapper
 
-DEFAULT_BOX_SIZE = (0.11, 0.33, 0.23)
-DEFAULT_SHAPE = {"half_axes": [0.055, 0.165, 0.23], "powers": [2, 2, 4]}
-DEFAULT_ETA = (3.5, 2.0, 1.5)
+#: kept for existing importers: the paper's values (:mod:`pipeline.geometry.paper`)
+DEFAULT_BOX_SIZE = PAPER_BOX_SIZE
+DEFAULT_SHAPE = PAPER_ENVELOPE
+DEFAULT_ETA = PAPER_ETA
 
 
 @dataclass(frozen=True)
 class BoxGeometry:
-    """shape: Γ envelope in the reference frame (no pose); eta (3,); offset (3,) reference point in
-    the box body frame [m]; half (3,) box half sizes [m]; frame: the shape's frame id (input)."""
+    """shape: Γ envelope in the reference frame (no pose; a :class:`Capsule` is oriented in the body
+    frame: its axis along the body's y); eta (3,); offset (3,) reference point in the box body frame
+    [m]; half (3,) the object's half sizes [m]; frame: the shape's frame id (input)."""
 
-    shape: Superquadric
+    shape: Superquadric | Capsule
     eta: np.ndarray
     offset: np.ndarray
     half: np.ndarray
@@ -84,7 +99,7 @@ def _shape_source(
         return obj, where
     if shape_json is not None:
         return shape_json, "--shape"
-    return {**DEFAULT_SHAPE, "reference": "base", "frame": "box"}, "defaults (the paper's box)"
+    return {**PAPER_ENVELOPE, "frame": "box"}, "defaults (the paper's box)"
 
 
 def box_geometry(
@@ -104,7 +119,9 @@ def box_geometry(
     cfg = run_info.get("config", {}) if isinstance(run_info.get("config"), Mapping) else {}
     shape_obj, source = _shape_source(run_info, shape_json, where)
     frame = str(shape_obj.get("frame", "box"))
-    mapped = mapper(cfg, shape_obj, where, source) if mapper is not None else None
+    # the simulation's mapping carries no shape kind: a capsule is mapped here (by the same function)
+    capsule = shape_obj.get("kind") == "capsule"
+    mapped = mapper(cfg, shape_obj, where, source) if mapper is not None and not capsule else None
     if mapped is not None:
         shape = Superquadric(half_axes=mapped.half_axes, powers=mapped.powers)
         return BoxGeometry(
@@ -116,31 +133,35 @@ def box_geometry(
 def _local_geometry(
     cfg: Mapping[str, Any], shape_obj: Mapping[str, Any], source: str, frame: str, where: str
 ) -> BoxGeometry:
-    """The report's own rules (module docstring) for the envelope in the box's body frame."""
-    local = Superquadric.from_json(
-        {
-            "half_axes": shape_obj["half_axes"],
-            "powers": shape_obj.get("powers", [2] * len(shape_obj["half_axes"])),
-        },
-        where=f"{source} shape",
-    )
-    if local.dim != 3:
-        raise DataError(f"{source}: the box envelope must be 3D, got dimension {local.dim}")
-    cap = _find(cfg, ("max_power",))
-    if isinstance(cap, int) and not isinstance(cap, bool) and cap >= 2:  # the controller's power cap
-        local = Superquadric(half_axes=local.half_axes, powers=tuple(min(p, cap) for p in local.powers or ()))
+    """The envelope in the box's body frame by :func:`pipeline.geometry.body_frame.envelope_in_body_frame`
+    under the values found in the run's config (the paper's and the simulation's defaults else)."""
     size = _vec3(_find(cfg, ("size", "box_size")), where, "box size")
-    size = np.asarray(DEFAULT_BOX_SIZE) if size is None else size
+    size = np.asarray(PAPER_BOX_SIZE) if size is None else size
     eta = _vec3(_find(cfg, ("safety_factor", "eta")), where, "safety factor")
-    eta = np.asarray(DEFAULT_ETA) if eta is None else eta
-    base = str(shape_obj.get("reference", "base")) == "base"
-    offset = np.array([0.0, 0.0, -size[2] / 2 if base else 0.0])
-    return BoxGeometry(local, eta, offset, size / 2, frame, source)
+    eta = np.asarray(PAPER_ETA) if eta is None else eta
+    cap = _find(cfg, ("max_power",))
+    if not (isinstance(cap, int) and not isinstance(cap, bool) and (cap == 0 or cap >= 2)):
+        cap = DEFAULT_MAX_POWER
+    anchor = _find(cfg, ("anchor",))
+    anchor = anchor if anchor in ANCHORS else DEFAULT_ANCHOR
+    env = envelope_in_body_frame(
+        shape_obj, (float(size[0]), float(size[1]), float(size[2])), cap, anchor, where=f"{source} shape"
+    )
+    shape: Superquadric | Capsule
+    if env.kind == "capsule":
+        shape = Capsule(env.half_axes[0], env.half_length, orientation=env.quat)
+        size = np.asarray(env.size, float)
+    else:
+        shape = Superquadric(half_axes=env.half_axes, powers=tuple(int(p) for p in env.powers))
+    return BoxGeometry(shape, eta, np.asarray(env.offset, float), size / 2, frame, source)
 
 
 def describe(g: BoxGeometry) -> str:
-    a = ", ".join(f"{v:.3g}" for v in g.shape.half_axes)
-    p = ", ".join(str(v) for v in g.shape.powers or ())
     e = ", ".join(f"{v:.3g}" for v in g.eta)
     vol = g.shape.volume()
+    if isinstance(g.shape, Capsule):
+        r, h = g.shape.radius, g.shape.half_length
+        return f"capsule r = {r:.3g} m, half length {h:.3g} m, η = ({e}), envelope volume {vol * 1e3:.3g} L (η = 1)"
+    a = ", ".join(f"{v:.3g}" for v in g.shape.half_axes)
+    p = ", ".join(str(v) for v in g.shape.powers or ())
     return f"a = ({a}) m, p = ({p}), η = ({e}), envelope volume {vol * 1e3:.3g} L (η = 1)"

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field, fields
 
 from pipeline.config import bounded, check_bounds, require
+from pipeline.geometry.paper import ANCHORS, DEFAULT_ANCHOR, DEFAULT_MAX_POWER, PAPER_BOX_SIZE, PAPER_ETA
 
 __all__ = [
     "AvoidanceConfig",
@@ -126,7 +127,7 @@ class ReachConfig:
 class BoxConfig:
     """The box: full dimensions (x, y, z) [m], mass [kg], sliding friction (box and table)."""
 
-    size: tuple[float, float, float] = bounded((0.11, 0.33, 0.23), gt=0, finite=True, unit="m")
+    size: tuple[float, float, float] = bounded(PAPER_BOX_SIZE, gt=0, finite=True, unit="m")
     mass: float = bounded(0.5, gt=0, finite=True, unit="kg")
     friction: float = bounded(0.03, ge=0, le=2)
 
@@ -176,11 +177,11 @@ class AvoidanceConfig:
     (reference point on the table, z half axis = its top above the table), ``"as-fitted"`` keeps it.
     """
 
-    eta: tuple[float, float, float] = bounded((3.5, 2.0, 1.5), ge=1, finite=True)
+    eta: tuple[float, float, float] = bounded(PAPER_ETA, ge=1, finite=True)
     rho: float = bounded(2.0, gt=0, finite=True)
     sigma: float = bounded(30.0, gt=0, finite=True)
     tail_effect: bool = False
-    max_power: int = 2
+    max_power: int = DEFAULT_MAX_POWER
     table_half_axes: tuple[float, float, float] = bounded((3.0, 3.0, 0.01), gt=0, unit="m")
     table_powers: tuple[int, int, int] = (6, 6, 4)
     table_eta: float = bounded(1.3, ge=1, finite=True)
@@ -189,7 +190,7 @@ class AvoidanceConfig:
     cbf_alpha: float = bounded(10.0, gt=0, finite=True, unit="1/s")
     slide: float = bounded(0.1, ge=0, finite=True)
     speed_gain: float = bounded(0.0, ge=0, finite=True, unit="s/m")
-    anchor: str = "base"
+    anchor: str = DEFAULT_ANCHOR
 
     def __post_init__(self) -> None:
         check_bounds(self, "avoidance")
@@ -202,7 +203,7 @@ class AvoidanceConfig:
             f"avoidance.table_powers must be even integers >= 2, got {list(self.table_powers)}",
         )
         require(
-            self.anchor in ("base", "as-fitted"),
+            self.anchor in ANCHORS,
             f"avoidance.anchor must be 'base' or 'as-fitted', got {self.anchor!r}",
         )
 

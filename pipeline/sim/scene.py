@@ -27,6 +27,7 @@ import numba
 import numpy as np
 
 from pipeline.errors import DataError
+from pipeline.geometry.body_frame import CAPSULE_QUAT
 from pipeline.robots.geometry import is_collision_geom, moving_bodies
 
 __all__ = [
@@ -163,12 +164,31 @@ def _box_name(k: int) -> str:
     return "box" if k == 0 else f"box{k}"
 
 
+#: the slid object's kinds: a box geom, or a capsule geom lying on the table (a pole)
+BOX_KINDS = ("box", "capsule")
+
+
+def _object_geom(bg: mujoco.MjsGeom, kind: str, box_size: tuple[float, float, float]) -> None:
+    """Shape the slid object's geom: a box of full dimensions ``box_size`` [m], or (``"capsule"``)
+    a capsule lying along the body's y axis with ``box_size = (2r, 2(h + r), 2r)`` (radius r, half
+    length h of its axis segment; the body frame of :mod:`pipeline.geometry.body_frame`)."""
+    if kind == "capsule":
+        r = box_size[0] / 2
+        bg.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+        bg.size = [r, max(box_size[1] / 2 - r, 0.0), 0.0]
+        bg.quat = list(CAPSULE_QUAT)  # the capsule's axis (geom z) along the body's y
+    else:
+        bg.type = mujoco.mjtGeom.mjGEOM_BOX
+        bg.size = [box_size[0] / 2, box_size[1] / 2, box_size[2] / 2]
+
+
 def _add_table_and_box(
     spec: mujoco.MjSpec,
     box_size: tuple[float, float, float],
     box_mass: float,
     friction: float,
     n_boxes: int = 1,
+    box_kind: str = "box",
 ) -> None:
     wb = spec.worldbody
     table = wb.add_geom()
@@ -188,8 +208,7 @@ def _add_table_and_box(
         box.add_freejoint().name = f"{box.name}_free"
         bg = box.add_geom()
         bg.name = f"{box.name}_geom"
-        bg.type = mujoco.mjtGeom.mjGEOM_BOX
-        bg.size = [box_size[0] / 2, box_size[1] / 2, box_size[2] / 2]
+        _object_geom(bg, box_kind, box_size)
         bg.mass = box_mass
         bg.contype = 1
         bg.conaffinity = 3
@@ -299,8 +318,14 @@ def build_scene(
     friction: float = 0.03,
     timestep: float = 0.001,
     n_boxes: int = 1,
+    box_kind: str = "box",
 ) -> Scene:
     """Compile robot + table + box into one model; check the named joints and site exist.
+
+    ``box_kind``: ``"box"`` (default; a box geom of full dimensions ``box_size``) or ``"capsule"``
+    (a pole lying on the table along the body's y axis, radius ``box_size[0] / 2`` and length
+    ``box_size[1]``: the object of a capsule envelope, :class:`~pipeline.geometry.body_frame.BoxEnvelope`
+    ``size``); the body origin is ``box_size[2] / 2`` above the table either way.
 
     Raises :class:`DataError` naming the robot file when a joint or the site is missing or a
     joint is not a 1-DoF hinge/slide.
@@ -311,7 +336,9 @@ def build_scene(
     spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.gravity = [0.0, 0.0, -9.81]
-    _add_table_and_box(spec, box_size, box_mass, friction, n_boxes)
+    if box_kind not in BOX_KINDS:
+        raise DataError(f"unknown slid object kind {box_kind!r} (expected one of {', '.join(BOX_KINDS)})")
+    _add_table_and_box(spec, box_size, box_mass, friction, n_boxes, box_kind)
     _add_servos(spec, joints, kp, kv)
     try:
         m = spec.compile()

@@ -69,12 +69,20 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from pipeline.avoidance.kernels import gamma_term, odd_power
 from pipeline.avoidance.layout import obstacle_row
 from pipeline.errors import DataError
+from pipeline.geometry.shapes import (
+    axis_coordinate,
+    minkowski_factor,
+    minkowski_factor3,
+    odd_power,
+    shape_term,
+)
+from pipeline.packed import PackedLayout
 from pipeline.sim.qp import I_ITER, I_SLACK, INFO_LEN, qp_solve
 from pipeline.sim.qp import _iws_size as _qp_iws_size
 from pipeline.sim.qp import _ws_size as _qp_ws_size
+from pipeline.so3 import quat_to_matrix
 
 __all__ = [
     "WI_LEN",
@@ -91,25 +99,51 @@ __all__ = [
 ]
 
 # ----------------------------------------------------------------------------- packed params
-# WP: scalars, then per-joint arrays of length n (speed limits, position range)
-W_ALPHA, W_GON, W_GB, W_POST, W_DAMP, W_TAU, W_QMARG, W_VMARG, W_MINK, W_ROWEPS, W_RELAX = range(11)
-W_N = 11  # number of joints n
-W_ARR = 12  # qdot_max (n) | q_min (n) | q_max (n)
+#: the scalar head of the packed params (:func:`pack_wholearm`); the per-joint arrays follow it:
+#: qdot_max (n) | q_min (n) | q_max (n), from ``W_ARR``
+PARAMS = PackedLayout(
+    [
+        ("alpha", 1),
+        ("gamma_on", 1),
+        ("gamma_barrier", 1),
+        ("posture_weight", 1),
+        ("damping", 1),
+        ("limit_tau", 1),
+        ("limit_margin", 1),
+        ("speed_margin", 1),
+        ("minkowski", 1),
+        ("row_eps", 1),
+        ("relax", 1),
+        ("n", 1),  # number of joints n
+    ]
+)
+W_ALPHA, W_GON, W_GB = PARAMS.offset("alpha"), PARAMS.offset("gamma_on"), PARAMS.offset("gamma_barrier")
+W_POST, W_DAMP, W_TAU = PARAMS.offset("posture_weight"), PARAMS.offset("damping"), PARAMS.offset("limit_tau")
+W_QMARG, W_VMARG = PARAMS.offset("limit_margin"), PARAMS.offset("speed_margin")
+W_MINK, W_ROWEPS, W_RELAX = PARAMS.offset("minkowski"), PARAMS.offset("row_eps"), PARAMS.offset("relax")
+W_N = PARAMS.offset("n")
+W_ARR = PARAMS.width  # qdot_max (n) | q_min (n) | q_max (n)
 
-# info output (WI_LEN,)
-(
-    WI_STATUS,
-    WI_ROWS,
-    WI_SKIPPED,
-    WI_SLACK,
-    WI_ITER,
-    WI_GMIN,
-    WI_GMIN_LINK,
-    WI_GMIN_OBST,
-    WI_TASK_ERR,
-    WI_SAT,
-) = range(10)
-WI_LEN = 10
+#: the info output (WI_LEN,) of :func:`wholearm_qdot`
+INFO = PackedLayout(
+    [
+        ("status", 1),
+        ("rows", 1),
+        ("skipped", 1),
+        ("slack", 1),
+        ("iter", 1),
+        ("gmin", 1),
+        ("gmin_link", 1),
+        ("gmin_obst", 1),
+        ("task_err", 1),
+        ("sat", 1),
+    ]
+)
+WI_STATUS, WI_ROWS, WI_SKIPPED = INFO.offset("status"), INFO.offset("rows"), INFO.offset("skipped")
+WI_SLACK, WI_ITER, WI_GMIN = INFO.offset("slack"), INFO.offset("iter"), INFO.offset("gmin")
+WI_GMIN_LINK, WI_GMIN_OBST = INFO.offset("gmin_link"), INFO.offset("gmin_obst")
+WI_TASK_ERR, WI_SAT = INFO.offset("task_err"), INFO.offset("sat")
+WI_LEN = INFO.width
 
 # sphere table columns: body id, link index, centre in the body frame (3), radius
 S_BODY, S_LINK, S_C, S_R = 0, 1, 2, 5
@@ -119,6 +153,7 @@ S_WIDTH = 6
 _ROW = obstacle_row(3)
 _R_C, _R_R, _R_SCALE, _R_P = _ROW.offset("c"), _ROW.offset("R"), _ROW.offset("scale"), _ROW.offset("p")
 _R_V, _R_W, _R_UMAX = _ROW.offset("v"), _ROW.offset("W"), _ROW.offset("umax")
+_R_KIND, _R_HL = _ROW.offset("kind"), _ROW.offset("half_length")
 
 
 @dataclass(frozen=True)
@@ -262,17 +297,6 @@ def geom_spheres(
     )
 
 
-def _quat_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def arm_spheres(
     model: Any,
     joints: tuple[str, ...] | list[str],
@@ -335,7 +359,7 @@ def arm_spheres(
             c, r = geom_spheres(int(model.geom_type[g]), model.geom_size[g], verts, spacing, max_cells)
         except DataError as e:
             raise DataError(f"{where}: geom {model.geom(g).name or g!r}: {e}") from None
-        Rg = _quat_mat(np.asarray(model.geom_quat[g], float))
+        Rg = quat_to_matrix(np.asarray(model.geom_quat[g], float))
         cb = c @ Rg.T + model.geom_pos[g]
         for k in range(len(r)):
             rows.append([b, link, cb[k, 0], cb[k, 1], cb[k, 2], r[k]])
@@ -353,13 +377,10 @@ def arm_spheres(
     return ArmSpheres(spheres, links, geoms, np.asarray(jids, dtype=np.int64), names)
 
 
-def inflation_factor(scale: np.ndarray, powers: np.ndarray) -> float:
-    """The factor c of the inflated half axes s_i + c r (module docstring): AM/GM of the extreme
-    half axes when every power is 2, else 1."""
-    s = np.asarray(scale, float)
-    if np.all(np.asarray(powers) == 2):
-        return float((s.max() + s.min()) / (2.0 * math.sqrt(s.max() * s.min())))
-    return 1.0
+#: The factor c of the inflated lengths s_i + c r (module docstring): the shape model's
+#: :func:`pipeline.geometry.shapes.minkowski_factor` (AM/GM of the extreme lengths when every power
+#: is 2: ellipsoids and capsules, else 1).
+inflation_factor = minkowski_factor
 
 
 # ----------------------------------------------------------------------------- compiled core
@@ -404,22 +425,20 @@ def sphere_centres(
 
 @njit(cache=True)
 def _row_factor(row: np.ndarray, mink: bool) -> float:  # pragma: no cover - compiled
+    """The row's inflation factor c (:func:`pipeline.geometry.shapes.minkowski_factor3`; 1 when not ``mink``)."""
     if not mink:
         return 1.0
-    for i in range(3):
-        if row[_R_P + i] != 2.0:
-            return 1.0
-    smax = max(row[_R_SCALE], max(row[_R_SCALE + 1], row[_R_SCALE + 2]))
-    smin = min(row[_R_SCALE], min(row[_R_SCALE + 1], row[_R_SCALE + 2]))
-    return (smax + smin) / (2.0 * math.sqrt(smax * smin))
+    return minkowski_factor3(
+        row[_R_SCALE], row[_R_SCALE + 1], row[_R_SCALE + 2], row[_R_P], row[_R_P + 1], row[_R_P + 2]
+    )
 
 
 @njit(cache=True)
 def _gamma_inflated(
     rows: np.ndarray, k: int, X: np.ndarray, s: int, infl: float, grad: np.ndarray
 ) -> float:  # pragma: no cover - compiled
-    """Γ of obstacle row k's envelope with half axes scale + infl at the point X[s]; its world
-    gradient into grad."""
+    """Γ of obstacle row k's envelope (any kind, :func:`pipeline.geometry.shapes.shape_term`) with
+    scaled lengths scale + infl at the point X[s]; its world gradient into grad."""
     r0 = X[s, 0] - rows[k, _R_C]
     r1 = X[s, 1] - rows[k, _R_C + 1]
     r2 = X[s, 2] - rows[k, _R_C + 2]
@@ -427,9 +446,13 @@ def _gamma_inflated(
     gl0 = 0.0
     gl1 = 0.0
     gl2 = 0.0
+    kind = rows[k, _R_KIND]
+    hl = rows[k, _R_HL]
     for j in range(3):
         xt = rows[k, _R_R + j] * r0 + rows[k, _R_R + 3 + j] * r1 + rows[k, _R_R + 6 + j] * r2  # (Rᵀ r)_j
-        gu, gj = gamma_term(xt, rows[k, _R_SCALE + j] + infl, rows[k, _R_UMAX + j], int(rows[k, _R_P + j]))
+        gu, gj = shape_term(
+            kind, j == 2, xt, rows[k, _R_SCALE + j] + infl, rows[k, _R_UMAX + j], int(rows[k, _R_P + j]), hl
+        )
         g += gu
         if j == 0:
             gl0 = gj
@@ -572,6 +595,7 @@ def _barrier_rows(
         s0, s1, s2 = row[_R_SCALE], row[_R_SCALE + 1], row[_R_SCALE + 2]
         m0, m1, m2 = row[_R_UMAX], row[_R_UMAX + 1], row[_R_UMAX + 2]
         p0, p1, p2 = int(row[_R_P]), int(row[_R_P + 1]), int(row[_R_P + 2])
+        kind, hl = row[_R_KIND], row[_R_HL]
         rad = -1.0
         i0 = i1 = i2 = 0.0
         for li in range(L):
@@ -589,7 +613,8 @@ def _barrier_rows(
                 r2 = X[si, 2] - c2
                 u0 = min(max((R00 * r0 + R10 * r1 + R20 * r2) * i0, -m0), m0)
                 u1 = min(max((R01 * r0 + R11 * r1 + R21 * r2) * i1, -m1), m1)
-                u2 = min(max((R02 * r0 + R12 * r1 + R22 * r2) * i2, -m2), m2)
+                t2 = axis_coordinate(kind, True, R02 * r0 + R12 * r1 + R22 * r2, hl)  # a capsule's axis
+                u2 = min(max(t2 * i2, -m2), m2)
                 gs = odd_power(u0, p0) * u0 + odd_power(u1, p1) * u1 + odd_power(u2, p2) * u2
                 if gs < best:
                     best = gs

@@ -31,6 +31,7 @@ from pipeline import so3
 from pipeline.avoidance.cbf import filter_kernel
 from pipeline.avoidance.kernels import modulate_point_kernel, scratch_size
 from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.geometry.shapes import shape_term
 from pipeline.seds.model import packed_layout
 from pipeline.sim.control.layout import O_AT, P_AT, ROW
 from pipeline.sim.wholearm import wholearm_qdot
@@ -83,25 +84,6 @@ def _seds_f(x: np.ndarray, S: np.ndarray, out: np.ndarray) -> None:  # pragma: n
 
 
 @numba.njit(cache=True)
-def _gamma_grad(
-    x: np.ndarray, c: np.ndarray, R: np.ndarray, scale: np.ndarray, pw: np.ndarray, n: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """Γ at x and the world gradient in n (3,)."""
-    g = 0.0
-    gl = np.empty(3)
-    for i in range(3):
-        li = (x[0] - c[0]) * R[0, i] + (x[1] - c[1]) * R[1, i] + (x[2] - c[2]) * R[2, i]
-        u = li / scale[i]
-        p = pw[i]
-        up = u ** (p - 1.0)
-        g += up * u
-        gl[i] = p * up / scale[i]
-    for i in range(3):
-        n[i] = R[i, 0] * gl[0] + R[i, 1] * gl[1] + R[i, 2] * gl[2]
-    return g
-
-
-@numba.njit(cache=True)
 def _fill_box_row(
     box: np.ndarray, P: np.ndarray, dynamic: bool, rows: np.ndarray, b: int
 ) -> None:  # pragma: no cover
@@ -146,11 +128,21 @@ def _fill_box_row(
 
 @numba.njit(cache=True)
 def _row_gamma(x: np.ndarray, row: np.ndarray, n: np.ndarray, v: np.ndarray) -> float:  # pragma: no cover
-    """Γ of a packed obstacle at x, its world gradient (n) and the obstacle's point velocity (v)."""
-    R = row[ROW.R : ROW.R + 9].reshape((3, 3))
-    g = _gamma_grad(x, row[ROW.c : ROW.c + 3], R, row[ROW.scale : ROW.scale + 3], row[ROW.p : ROW.p + 3], n)
+    """Γ of a packed obstacle at x (the shape model's :func:`pipeline.geometry.shapes.shape_term`,
+    any kind), its world gradient (n) and the obstacle's point velocity (v)."""
     r0, r1, r2 = x[0] - row[ROW.c], x[1] - row[ROW.c + 1], x[2] - row[ROW.c + 2]
+    kind = row[ROW.kind]
+    hl = row[ROW.half_length]
+    g = 0.0
+    gl = np.empty(3)
+    for j in range(3):
+        xt = r0 * row[ROW.R + j] + r1 * row[ROW.R + 3 + j] + r2 * row[ROW.R + 6 + j]  # (Rᵀ r)_j
+        gu, gl[j] = shape_term(
+            kind, j == 2, xt, row[ROW.scale + j], row[ROW.umax + j], int(row[ROW.p + j]), hl
+        )
+        g += gu
     for i in range(3):
+        n[i] = row[ROW.R + 3 * i] * gl[0] + row[ROW.R + 3 * i + 1] * gl[1] + row[ROW.R + 3 * i + 2] * gl[2]
         v[i] = (
             row[ROW.v + i]
             + row[ROW.W + 3 * i] * r0
