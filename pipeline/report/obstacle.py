@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from pipeline.artifacts import load_json
 from pipeline.errors import DataError
@@ -41,10 +42,20 @@ DEFAULT_SHAPE = PAPER_ENVELOPE
 DEFAULT_ETA = PAPER_ETA
 
 
+class BodyFrameCapsule(Capsule):
+    """A capsule posed in the object's body frame whose :meth:`boundary_radius` takes body-frame
+    directions: the page draws envelope surfaces along body-frame directions (``envelope_surface``),
+    and a capsule's own axis is not a body axis (it lies along the body's y)."""
+
+    def boundary_radius(self, directions: npt.ArrayLike, safety_factor: npt.ArrayLike = 1.0) -> np.ndarray:
+        """Distance to Γ = 1 along body-frame directions (..., 3) (the safety factor per capsule axis)."""
+        return super().boundary_radius(np.asarray(directions, float) @ self.rotation, safety_factor)
+
+
 @dataclass(frozen=True)
 class BoxGeometry:
-    """shape: Γ envelope in the reference frame (no pose; a :class:`Capsule` is oriented in the body
-    frame: its axis along the body's y); eta (3,); offset (3,) reference point in the box body frame
+    """shape: Γ envelope in the reference frame (no pose; a capsule is a :class:`BodyFrameCapsule`,
+    its axis along the body's y); eta (3,); offset (3,) reference point in the box body frame
     [m]; half (3,) the object's half sizes [m]; frame: the shape's frame id (input)."""
 
     shape: Superquadric | Capsule
@@ -149,7 +160,7 @@ def _local_geometry(
     )
     shape: Superquadric | Capsule
     if env.kind == "capsule":
-        shape = Capsule(env.half_axes[0], env.half_length, orientation=env.quat)
+        shape = BodyFrameCapsule(env.half_axes[0], env.half_length, orientation=env.quat)
         size = np.asarray(env.size, float)
     else:
         shape = Superquadric(half_axes=env.half_axes, powers=tuple(int(p) for p in env.powers))
