@@ -314,3 +314,49 @@ def test_scene_builds_a_capsule_lying_on_the_table():
         build_scene(box_kind="torus")
     _ = Scene  # the packed scene type of the modulation accepts capsule rows (covered above)
     assert CAPSULE_QUAT == env.quat
+
+
+def test_wholearm_screening_of_a_capsule_row_is_the_inflated_distance():
+    """The whole-arm tick's per-link smallest Γ_r of a capsule row is min over the link's spheres
+    of (dist(centre, segment) / (η r + ρ))² (computed here from MuJoCo's poses, independently)."""
+    import mujoco
+
+    from pipeline.sim.robot import lwr4_mjcf
+    from pipeline.sim.wholearm import (
+        WI_LEN,
+        WI_ROWS,
+        WholeArmParams,
+        arm_spheres,
+        pack_wholearm,
+        point_jacobian,
+        wholearm_qdot,
+        wholearm_workspace,
+    )
+
+    m = mujoco.MjModel.from_xml_string(lwr4_mjcf())
+    joints = tuple(f"joint{i}" for i in range(1, 8))
+    A = arm_spheres(m, joints)
+    d = mujoco.MjData(m)
+    d.qpos[:] = [0.3, 0.6, -0.2, -1.2, 0.4, 0.8, 0.0]
+    mujoco.mj_kinematics(m, d)
+    X = d.xpos[A.spheres[:, 0].astype(int)] + np.einsum(
+        "sij,sj->si", d.xmat[A.spheres[:, 0].astype(int)].reshape(-1, 3, 3), A.spheres[:, 2:5]
+    )
+    q = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # axis along world x
+    ob = Obstacle(Capsule(0.05, 0.25), position=tuple((X[len(X) // 2] + [0.0, 0.12, 0.0]).tolist()),
+                  orientation=q, safety_factor=1.2)  # fmt: skip
+    rows = np.ascontiguousarray(ob.row()[None, :])
+    qd_max = np.radians([110.0, 110.0, 128.0, 128.0, 204.0, 184.0, 184.0])
+    P = pack_wholearm(WholeArmParams(tuple(qd_max), tuple(m.jnt_range[:, 0]), tuple(m.jnt_range[:, 1])))
+    ws, iws = wholearm_workspace(A, 1)
+    info, lg, qd, J = np.zeros(WI_LEN), np.zeros((1, 7)), np.zeros(7), np.zeros((3, 7))
+    point_jacobian(d.xanchor, d.xaxis, A.joints, 7, d.site_xpos[0].copy(), J)
+    wholearm_qdot(d.qpos, np.zeros(7), np.zeros(3), J, d.xanchor, d.xaxis, A.joints, d.xpos, d.xmat,
+                  A.spheres, A.links, rows, P, qd, info, lg, ws, iws)  # fmt: skip
+    axis = quat_to_matrix(np.asarray(q))[:, 2]
+    dist = segment_distance(X, ob.center, axis, 0.25)
+    G = (dist / (1.2 * 0.05 + A.spheres[:, 5])) ** 2
+    for li, (a, b) in enumerate(A.links):
+        if b > a:
+            assert lg[0, li] == pytest.approx(float(G[a:b].min()), rel=1e-9)
+    assert info[WI_ROWS] >= 1  # the capsule is close enough to constrain some link
