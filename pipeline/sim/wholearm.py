@@ -18,11 +18,16 @@ controlled joint among its ancestors (a point on link ``i`` moves with joints ``
 controlled joints must form a serial chain).
 
 Per tick (:func:`wholearm_qdot`, numba): sphere centres from the bodies' poses, then for each
-obstacle row (layout of :mod:`pipeline.avoidance.obstacle`: superquadric ``Γ`` with half axes
-``s = η a`` (the row's ``scale``), pose, twist) and each link, the link's sphere with the smallest
-*inflated* ``Γ_r``: ``Γ`` of the envelope with half axes ``s_i + c r`` (r the sphere's radius)::
+obstacle row (layout of :mod:`pipeline.avoidance.layout`: any shape kind of
+:mod:`pipeline.geometry.shapes`, scaled lengths ``s = η a`` (the row's ``scale``), pose, twist) and
+each link, the link's sphere with the smallest *inflated* ``Γ_r``: ``Γ`` of the envelope with
+scaled lengths ``s_i + c r`` (r the sphere's radius; the shape model's inflation rule)::
 
-    Γ_r(p) = Σ_i ((Rᵀ(p − c_o))_i / (s_i + c r))^{p_i}
+    Γ_r(p) = Σ_i (w_i / (s_i + c r))^{p_i},   w = the axis coordinates of Rᵀ(p − c_o)
+
+(``w = Rᵀ(p − c_o)`` for a superquadric; for a capsule its offset from the axis segment, whose
+length does not change: for a round capsule ``c = 1`` and ``Γ_r ≥ 1`` is exactly "the sphere does
+not meet the capsule").
 
 with ``c = (s_max + s_min) / (2 √(s_max s_min))`` when every power is 2 (an ellipsoid; ``c ≥ 1``)
 and ``c = 1`` otherwise. For p = 2 the inflated ellipsoid contains the Minkowski sum of the
