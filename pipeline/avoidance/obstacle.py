@@ -27,6 +27,21 @@ from pipeline.geometry.capsule import Capsule
 from pipeline.geometry.shapes import local_gamma_and_gradient
 from pipeline.geometry.superquadric import Superquadric, rotation_matrix
 
+#: what an obstacle reads from its shape (any kind of :mod:`pipeline.geometry.shapes`): the kind's
+#: code, the per-axis lengths η multiplies, the terms' powers, a capsule's half length, the dimension,
+#: the default pose, and the shape's own Γ/gradient at another pose
+_SHAPE_MODEL = (
+    "kind_code",
+    "term_axes",
+    "term_powers",
+    "half_length",
+    "dim",
+    "position",
+    "orientation",
+    "with_pose",
+    "gamma_and_gradient",
+)
+
 
 def skew(omega: np.ndarray, d: int) -> np.ndarray:
     """(d, d) matrix ``W`` with ``W r = ω × r``: 2D ``ω (−r_y, r_x)``, 3D the cross product."""
@@ -102,9 +117,12 @@ class Obstacle:
     _W: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.shape, Superquadric | Capsule):
+        if not isinstance(self.shape, Superquadric | Capsule) and not all(
+            hasattr(self.shape, a) for a in _SHAPE_MODEL
+        ):
             raise DataError(
-                f"an obstacle needs a Superquadric or Capsule shape, got {type(self.shape).__name__}"
+                f"an obstacle needs a shape of the shape model (Superquadric, Capsule, ...), "
+                f"got {type(self.shape).__name__}"
             )
         d = self.shape.dim
         position = self.shape.position if self.position is None else self.position
