@@ -93,3 +93,8 @@ class ControllerLike(Protocol):
     def status(self) -> dict[str, float | int | str]:
         """Figures for ``dodge/status``: mode, ticks, saturated ticks, newest tracker age [s], …"""
         ...
+
+    def resync(self, command: JointCommand) -> None:
+        """The host sent ``command`` instead of the controller's (a brake, a limit clamp): integrate
+        the reference on from it, so that the controller's reference never drifts from the arm's."""
+        ...

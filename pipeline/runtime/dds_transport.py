@@ -121,6 +121,30 @@ class DiagnosticArray(IdlStruct, typename="diagnostic_msgs::msg::dds_::Diagnosti
 
 
 @dataclass
+class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
+    data: str = ""
+
+
+@dataclass
+class MultiArrayDimension(IdlStruct, typename="std_msgs::msg::dds_::MultiArrayDimension_"):
+    label: str = ""
+    size: t.uint32 = 0
+    stride: t.uint32 = 0
+
+
+@dataclass
+class MultiArrayLayout(IdlStruct, typename="std_msgs::msg::dds_::MultiArrayLayout_"):
+    dim: t.sequence[MultiArrayDimension] = field(default_factory=list)
+    data_offset: t.uint32 = 0
+
+
+@dataclass
+class Float64MultiArray(IdlStruct, typename="std_msgs::msg::dds_::Float64MultiArray_"):
+    layout: MultiArrayLayout = field(default_factory=MultiArrayLayout)
+    data: t.sequence[t.float64] = field(default_factory=list)
+
+
+@dataclass
 class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
     data: t.array[t.uint8, 16] = field(default_factory=lambda: [0] * 16)  # type: ignore[valid-type]
 
@@ -144,6 +168,8 @@ IDL_TYPES: dict[str, type[IdlStruct]] = {
     messages.JOINT_STATE: JointState,
     messages.POSE_STAMPED: PoseStamped,
     messages.DIAGNOSTIC_ARRAY: DiagnosticArray,
+    "std_msgs/msg/String": String,  # the SIL topics (pipeline.sil.protocol)
+    "std_msgs/msg/Float64MultiArray": Float64MultiArray,
 }
 
 

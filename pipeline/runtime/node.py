@@ -109,6 +109,10 @@ class NodeConfig:
         0.1, ge=0, le=60, unit="s", note="(frames stamped further ahead are refused)"
     )
     hold_on_state_timeout: bool = True
+    #: an obstacle never seen counts as silent since the first joint state (true: the tracker must
+    #: see every obstacle from the start, as a lab's does); false: its age counts from its first frame
+    #: (objects that enter the tracked volume later, as the simulation's delayed boxes do)
+    unseen_is_silent: bool = True
     base_frame: str = ""  # expected header.frame_id of poses; "" accepts any
     depth: int = bounded(10, ge=1, le=10000, note="(keep-last depth of every topic)")
     window: int = bounded(200_000, ge=10, le=10_000_000, note="(latency samples kept per figure)")
@@ -341,12 +345,12 @@ class Node:
         self._cmd_pub = transport.publisher(TOPIC_COMMAND, messages.JOINT_STATE, depth=cfg.depth)
         self._status_pub = transport.publisher(TOPIC_STATUS, messages.DIAGNOSTIC_ARRAY, depth=cfg.depth)
         self._subs = [transport.subscribe(TOPIC_STATE, messages.JOINT_STATE, self._on_state, depth=cfg.depth)]
+        self._pose_subs: dict[str, Any] = {}
         for name in self.obstacles:
-            self._subs.append(
-                transport.subscribe(
-                    obstacle_topic(name), messages.POSE_STAMPED, self._pose_callback(name), depth=cfg.depth
-                )
+            self._pose_subs[name] = transport.subscribe(
+                obstacle_topic(name), messages.POSE_STAMPED, self._pose_callback(name), depth=cfg.depth
             )
+            self._subs.append(self._pose_subs[name])
         self._subs.append(
             transport.subscribe(TOPIC_TARGET, messages.POSE_STAMPED, self._on_target, depth=cfg.depth)
         )
@@ -386,8 +390,10 @@ class Node:
             stamp = self.last_state.stamp
         start = self.first_stamp if self.first_stamp is not None else stamp
         tol = self.config.clock_tolerance
-        ages = []
+        ages = [0.0]
         for name in self.obstacles:
+            if name not in self.frame_stamp and not self.config.unseen_is_silent:
+                continue
             age = stamp - self.frame_stamp.get(name, start)
             ages.append(stamp - start if age < -tol else age)  # a frame from the future counts as none
         return max(ages)
@@ -496,6 +502,10 @@ class Node:
         for k in kinds:
             self.violations[k] += 1
         command = JointCommand(stamp=state.stamp, position=q, velocity=v)
+        if braking or proposal is None or kinds:  # the controller's command was not the one sent
+            resync = getattr(self.controller, "resync", None)
+            if resync is not None:  # it integrates its reference on from what the arm was told
+                resync(command)
         self._send(command)
         done = self.clock()
         self.last_command = command
@@ -513,6 +523,34 @@ class Node:
             if self._stop_requested:
                 self._at_rest.set()
 
+    def reset(self, controller: ControllerLike) -> None:
+        """Serve ``controller`` from now on, as a node just started: a new trial of a SIL campaign
+        (its joint-state clock restarts). The subscriptions follow its obstacles; counts and
+        latency figures are kept."""
+        with self._lock:
+            if tuple(controller.joints) != self.joints:
+                raise ConfigError("a reset controller must command the same joints")
+            names = tuple(controller.obstacles)
+            if names != self.obstacles:
+                for name in names:
+                    if name not in self._pose_subs:
+                        self._pose_subs[name] = self.transport.subscribe(
+                            obstacle_topic(name), messages.POSE_STAMPED, self._pose_callback(name),
+                            depth=self.config.depth,
+                        )  # fmt: skip
+                        self._subs.append(self._pose_subs[name])
+                self.obstacles = names
+            self.controller = controller
+            self.mode = "waiting"
+            self.last_state = None
+            self.last_state_arrival = None
+            self.first_stamp = None
+            self.last_command = None
+            self.frame_stamp.clear()
+            self._pending.clear()
+            self._suspect.clear()
+            self.counts["resets"] += 1
+
     def _send(self, command: JointCommand) -> None:
         """Publish ``command``; a transport failure is counted (``publish_errors``), not raised."""
         try:
@@ -527,7 +565,9 @@ class Node:
 
         def on_pose(rx: Received) -> None:
             with self._lock:
-                if self._closed or not self._typed(rx, messages.POSE_STAMPED, topic):
+                if self._closed or name not in self.obstacles:  # an obstacle of an earlier reset
+                    return
+                if not self._typed(rx, messages.POSE_STAMPED, topic):
                     return
                 try:
                     frame = messages.decode_tracker_frame(rx.payload, name, self.config.base_frame or None)

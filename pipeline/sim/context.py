@@ -18,6 +18,7 @@ import numpy as np
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import to_dict
 from pipeline.errors import ConfigError, DataError
+from pipeline.geometry.shapes import KIND_CODES
 from pipeline.seds.model import SedsModel
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.control import (
@@ -321,7 +322,11 @@ def _control_params(
     av = cfg.avoidance
     return ControlParams(
         mode=mode,
-        box=_obstacle(av.eta, env.half_axes, env.powers, env.offset, cfg),
+        box=dataclasses.replace(
+            _obstacle(av.eta, env.half_axes, env.powers, env.offset, cfg),
+            kind=KIND_CODES[env.kind],
+            half_length=env.half_length,
+        ),
         table=_obstacle(
             av.table_eta, av.table_half_axes, av.table_powers, (0.0, 0.0, av.table_clearance), cfg
         ),
@@ -352,7 +357,8 @@ def _build_scene(ctx: TrialContext, n_boxes: int = 1) -> Any:
         site=rc.site,
         kp=rc.kp,
         kv=rc.kv,
-        box_size=cfg.box.size,
+        box_size=ctx.envelope.size or cfg.box.size,
+        box_kind="capsule" if ctx.envelope.kind == "capsule" else "box",
         box_mass=cfg.box.mass,
         friction=cfg.box.friction,
         timestep=cfg.physics.timestep,

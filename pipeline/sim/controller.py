@@ -257,6 +257,10 @@ class Controller:
         assert self.q_ref is not None
         return JointCommand(state.stamp, self.q_ref.copy(), qdot.copy())
 
+    def resync(self, command: JointCommand) -> None:
+        """Integrate the reference on from ``command`` (a host overrode this controller's)."""
+        self.q_ref = np.array(command.position, dtype=float)
+
     def status(self) -> dict[str, float | int | str]:
         newest = max((tr.stamp for tr in self._tracked), default=-math.inf)
         return {

@@ -194,7 +194,7 @@ class Plant:
         self.max_dev = 0.0
         self.min_clear = np.inf
         self.fromto = np.zeros(6)
-        self.pass_dist = 0.5 * math.hypot(cfg.box.size[0], cfg.box.size[1]) + 0.15
+        self.pass_dist = 0.5 * math.hypot(float(sc.box_size[0]), float(sc.box_size[1])) + 0.15
         self.boxes_position = np.zeros((self.rec.t.shape[0], len(self.boxes), 3))
         self.step = 0
         self.t = 0.0

@@ -17,20 +17,33 @@ __all__ = ["ControlParams", "ObstacleParams", "pack_params", "pack_rows"]
 @dataclass(frozen=True)
 class ObstacleParams:
     """One obstacle of the tick: ``scale`` η·a (3,) [m], even ``powers`` (3,), ``center`` (3,) [m],
-    reactivity ``rho`` and tangential ``sigma`` (:func:`pipeline.avoidance.layout.pack_row`)."""
+    reactivity ``rho`` and tangential ``sigma``, the shape ``kind`` (a code of
+    :data:`pipeline.geometry.shapes.KIND_CODES`) and a capsule's ``half_length`` [m]
+    (:func:`pipeline.avoidance.layout.pack_row`)."""
 
     scale: tuple[float, float, float]
     powers: tuple[float, float, float]
     center: tuple[float, float, float]
     rho: float
     sigma: float
+    kind: int = 0
+    half_length: float = 0.0
 
     def row(
         self, center: tuple[float, float, float], tail_effect: bool, extraction_time: float
     ) -> np.ndarray:
         """The packed obstacle row (width,) at ``center`` [m], axes along the world's, zero twist."""
         return pack_row(
-            center, np.eye(3), self.scale, self.powers, self.rho, self.sigma, tail_effect, extraction_time
+            center,
+            np.eye(3),
+            self.scale,
+            self.powers,
+            self.rho,
+            self.sigma,
+            tail_effect,
+            extraction_time,
+            kind=self.kind,
+            half_length=self.half_length,
         )
 
 

@@ -1,0 +1,219 @@
+"""Campaigns with the plant and the node in separate processes over a real transport.
+
+:func:`sil_trials` starts a node process (:func:`pipeline.sil.host.serve_node` with the SIL
+topics, spawned, as ``pipeline serve`` would run it) and runs each trial's plant here against it,
+through :class:`~pipeline.sil.remote.RemoteController`:
+
+- **lockstep**: the plant waits for each command, the loop of the in-process host
+  (:func:`pipeline.sim.trial.run_in_process`) over the wire. The trial files equal the in-process
+  ones up to the transport's time stamps (``builtin_interfaces/Time`` holds nanoseconds, so the
+  node sees each stamp rounded to the nanosecond; the arrays agree to ~1e-12, the outcomes exactly);
+- **real time**: the plant keeps the wall clock, one physics step per period; an answer later than
+  ``deadline`` is a missed deadline and the servos keep the last command.
+
+Every SIL trial records ``sil`` in its summary: the transport, the mode of running and the
+measured joint-state → command and tracker-capture → command latencies, missed deadlines and
+the plant's period error (real time).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import queue
+import time
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+
+from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.errors import ConfigError, DataError
+from pipeline.runtime.transport import free_port, open_transport
+from pipeline.sil.remote import RemoteController
+from pipeline.sim.context import TrialContext, prepare
+from pipeline.sim.reach import reach_nominal
+from pipeline.sim.spec import TrialSpec
+from pipeline.sim.trial import Plant, TrialResult, run_in_process
+
+__all__ = ["TRANSPORTS", "run_realtime", "sil_trials"]
+
+TRANSPORTS = ("zenoh", "dds")
+
+
+def _stats(values: Sequence[float], scale: float) -> dict[str, float | int]:
+    v = np.asarray(values, dtype=float) * scale
+    if v.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(v.size),
+        "p50": float(np.percentile(v, 50)),
+        "p99": float(np.percentile(v, 99)),
+        "max": float(v.max()),
+    }
+
+
+def _node_process(ctx: TrialContext, mode: int, transport: dict[str, Any], ready: Any, stop: Any) -> None:
+    from pipeline.runtime.node import NodeConfig
+    from pipeline.sil.host import serve_node
+
+    # A SIL plant tracks a box from its launch on (as the in-process host does): an obstacle not
+    # seen yet is not a silent tracker. Lockstep runs slower than the wall clock, so there the
+    # watchdogs (wall clock) must not fire. After the last trial no joint state comes: stop soon.
+    if transport.pop("_lockstep"):
+        cfg = NodeConfig(
+            state_timeout=10.0,
+            tracker_timeout=60.0,
+            stop_timeout=60.0,
+            unseen_is_silent=False,
+            stop_deadline=0.5,
+        )
+    else:
+        cfg = NodeConfig(unseen_is_silent=False, stop_deadline=0.5)
+    serve_node(
+        ctx,
+        AvoidanceMode(mode),
+        transport,
+        node_config=cfg,
+        sil=True,
+        ready=lambda line: ready.put(line),
+        stop=stop,
+        signals=True,
+    )
+
+
+def _endpoints(kind: str, domain: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Transport options of the node and of the plant, on loopback only."""
+    if kind == "zenoh":
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        return {"kind": kind, "domain": domain, "listen": [ep]}, {
+            "kind": kind,
+            "domain": domain,
+            "connect": [ep],
+        }
+    if kind == "dds":
+        return {"kind": kind, "domain": domain}, {"kind": kind, "domain": domain}
+    raise ConfigError(f"unknown transport {kind!r}; valid: {', '.join(TRANSPORTS)}")
+
+
+@contextlib.contextmanager
+def _node(ctx: TrialContext, mode: AvoidanceMode, node_opts: dict[str, Any], lockstep: bool) -> Iterator[str]:
+    spawn = mp.get_context("spawn")
+    ready, stop = spawn.Queue(), spawn.Event()
+    proc = spawn.Process(
+        target=_node_process,
+        args=(ctx, int(mode), {**node_opts, "_lockstep": lockstep}, ready, stop),
+        daemon=True,
+    )
+    proc.start()
+    try:
+        t_end = time.monotonic() + 180.0
+        while True:
+            try:
+                line = ready.get(timeout=0.2)
+                break
+            except queue.Empty:
+                if not proc.is_alive():
+                    raise DataError(
+                        f"the dodge node process exited with code {proc.exitcode} before it was ready"
+                    ) from None
+                if time.monotonic() > t_end:
+                    raise DataError("the dodge node process did not start (no ready line in 180 s)") from None
+        yield str(line)
+    finally:
+        stop.set()
+        proc.join(timeout=15.0)
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(timeout=5.0)
+
+
+def run_realtime(plant: Plant, ctrl: RemoteController, period_error: list[float]) -> None:
+    """The plant on the wall clock: physics step ``k`` at ``t0 + k dt`` (sleeping in between; the
+    lateness of each step start goes to ``period_error`` [s])."""
+    dt = plant.dt
+    t0 = time.perf_counter()
+    for step in range(plant.max_steps + 1):
+        due = t0 + step * dt
+        now = time.perf_counter()
+        if due - now > 2e-4:
+            time.sleep(due - now - 2e-4)
+        while time.perf_counter() < due:
+            pass
+        period_error.append(time.perf_counter() - due)
+        for fr in plant.begin_step(step):
+            ctrl.tracker_frame(fr)
+        if plant.control_due():
+            plant.apply(ctrl.command(plant.joint_state()))
+            if ctrl.saturated:
+                plant.sat_flag = True
+        if plant.record_due():
+            plant.record(ctrl)
+        if plant.finished():
+            break
+        plant.end_step()
+
+
+def sil_trials(
+    ctx: TrialContext,
+    mode: AvoidanceMode,
+    *,
+    transport: str = "zenoh",
+    lockstep: bool = True,
+    domain: int = 0,
+    notify: Callable[[str], None] | None = None,
+) -> Callable[[Sequence[TrialSpec]], Iterator[TrialResult]]:
+    """A trial runner (``specs -> results``) for :func:`pipeline.sim.campaign.run_campaign` that
+    runs each trial against a node process over ``transport`` (module docstring)."""
+    if ctx.config.sensing.oracle:
+        raise ConfigError(
+            "software in the loop needs tracked boxes: a tracker sends poses, not the oracle's twist"
+        )
+    node_opts, plant_opts = _endpoints(transport, domain)
+
+    def run(specs: Sequence[TrialSpec]) -> Iterator[TrialResult]:
+        if not specs:
+            return
+        with _node(ctx, mode, node_opts, lockstep) as line:
+            if notify is not None:
+                notify(line)
+            tr = open_transport(**plant_opts)
+            try:
+                prep0 = prepare(ctx)
+                remote = RemoteController(tr, tuple(prep0.scene.joint_names), ("box",), lockstep=lockstep)
+                try:
+                    for spec in specs:
+                        yield _one(ctx, spec, remote, transport, lockstep)
+                finally:
+                    remote.close()
+            finally:
+                tr.close()
+
+    return run
+
+
+def _one(
+    ctx: TrialContext, spec: TrialSpec, remote: RemoteController, transport: str, lockstep: bool
+) -> TrialResult:
+    prep = prepare(ctx, n_boxes=len(spec.boxes()))
+    plant = Plant(spec, ctx.config, prep)
+    remote.reset(spec.index, plant.obstacle_names)
+    period_error: list[float] = []
+    if lockstep:
+        run_in_process(plant, remote)
+    else:
+        run_realtime(plant, remote, period_error)
+    arrays = plant.arrays()
+    if plant.reach:
+        arrays["nominal"] = reach_nominal(ctx, spec.start)
+    summary = plant.summary(remote)
+    summary["sil"] = {
+        "transport": transport,
+        "lockstep": lockstep,
+        "commands": remote.ticks,
+        "missed_deadlines": remote.missed,
+        "state_to_command_us": _stats(remote.state_to_command, 1e6),
+        "capture_to_command_ms": _stats(remote.capture_to_command, 1e3),
+        "period_error_us": _stats(period_error, 1e6),
+    }
+    return TrialResult(index=spec.index, summary=summary, arrays=arrays)
