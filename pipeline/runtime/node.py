@@ -508,6 +508,9 @@ class Node:
                 resync(command)
         self._send(command)
         done = self.clock()
+        after = getattr(self.controller, "after_command", None)
+        if after is not None:  # a host's own bookkeeping (SIL telemetry), after the command went out
+            after(command)
         self.last_command = command
         self.counts["commands"] += 1
         latency = done - arrival

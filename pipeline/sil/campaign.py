@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import queue
+import random
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -36,7 +37,7 @@ from pipeline.sim.reach import reach_nominal
 from pipeline.sim.spec import TrialSpec
 from pipeline.sim.trial import Plant, TrialResult, run_in_process
 
-__all__ = ["TRANSPORTS", "run_realtime", "sil_trials"]
+__all__ = ["TRANSPORTS", "SilRunner", "run_realtime", "sil_trials"]
 
 TRANSPORTS = ("zenoh", "dds")
 
@@ -53,7 +54,9 @@ def _stats(values: Sequence[float], scale: float) -> dict[str, float | int]:
     }
 
 
-def _node_process(ctx: TrialContext, mode: int, transport: dict[str, Any], ready: Any, stop: Any) -> None:
+def _node_process(
+    ctx: TrialContext, mode: int, transport: dict[str, Any], ready: Any, stop: Any, result: Any
+) -> None:
     from pipeline.runtime.node import NodeConfig
     from pipeline.sil.host import serve_node
 
@@ -70,7 +73,7 @@ def _node_process(ctx: TrialContext, mode: int, transport: dict[str, Any], ready
         )
     else:
         cfg = NodeConfig(unseen_is_silent=False, stop_deadline=0.5)
-    serve_node(
+    summary = serve_node(
         ctx,
         AvoidanceMode(mode),
         transport,
@@ -80,6 +83,7 @@ def _node_process(ctx: TrialContext, mode: int, transport: dict[str, Any], ready
         stop=stop,
         signals=True,
     )
+    result.put(summary)
 
 
 def _endpoints(kind: str, domain: int) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -97,12 +101,15 @@ def _endpoints(kind: str, domain: int) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 @contextlib.contextmanager
-def _node(ctx: TrialContext, mode: AvoidanceMode, node_opts: dict[str, Any], lockstep: bool) -> Iterator[str]:
+def _node(
+    ctx: TrialContext, mode: AvoidanceMode, node_opts: dict[str, Any], lockstep: bool, summary: dict[str, Any]
+) -> Iterator[str]:
+    """A node process for the context's block; its summary lands in ``summary`` at the end."""
     spawn = mp.get_context("spawn")
-    ready, stop = spawn.Queue(), spawn.Event()
+    ready, stop, result = spawn.Queue(), spawn.Event(), spawn.Queue()
     proc = spawn.Process(
         target=_node_process,
-        args=(ctx, int(mode), {**node_opts, "_lockstep": lockstep}, ready, stop),
+        args=(ctx, int(mode), {**node_opts, "_lockstep": lockstep}, ready, stop, result),
         daemon=True,
     )
     proc.start()
@@ -122,6 +129,8 @@ def _node(ctx: TrialContext, mode: AvoidanceMode, node_opts: dict[str, Any], loc
         yield str(line)
     finally:
         stop.set()
+        with contextlib.suppress(queue.Empty):
+            summary.update(result.get(timeout=15.0))
         proc.join(timeout=15.0)
         if proc.is_alive():
             proc.terminate()
@@ -154,42 +163,66 @@ def run_realtime(plant: Plant, ctrl: RemoteController, period_error: list[float]
         plant.end_step()
 
 
+class SilRunner:
+    """A trial runner (``specs -> results``) for :func:`pipeline.sim.campaign.run_campaign` that
+    runs each trial against a node process over ``transport`` (module docstring). After a run,
+    :attr:`node_summary` holds the node's own figures (:meth:`pipeline.runtime.node.Node.summary`).
+
+    ``domain``: the ROS domain id (None: zenoh 0; DDS a random one in 1..200, so that concurrent
+    campaigns on one machine do not hear each other; zenoh is kept apart by its endpoints)."""
+
+    def __init__(
+        self,
+        ctx: TrialContext,
+        mode: AvoidanceMode,
+        *,
+        transport: str = "zenoh",
+        lockstep: bool = True,
+        domain: int | None = None,
+        notify: Callable[[str], None] | None = None,
+    ) -> None:
+        if ctx.config.sensing.oracle:
+            raise ConfigError(
+                "software in the loop needs tracked boxes: a tracker sends poses, not the oracle's twist"
+            )
+        if domain is None:
+            domain = 0 if transport == "zenoh" else random.SystemRandom().randint(1, 200)
+        self.ctx, self.mode, self.transport, self.lockstep = ctx, AvoidanceMode(mode), transport, lockstep
+        self.notify = notify
+        self.node_opts, self.plant_opts = _endpoints(transport, domain)
+        self.node_summary: dict[str, Any] = {}
+
+    def __call__(self, specs: Sequence[TrialSpec]) -> Iterator[TrialResult]:
+        if not specs:
+            return
+        ctx = self.ctx
+        with _node(ctx, self.mode, self.node_opts, self.lockstep, self.node_summary) as line:
+            if self.notify is not None:
+                self.notify(line)
+            tr = open_transport(**self.plant_opts)
+            try:
+                joints = tuple(prepare(ctx).scene.joint_names)
+                remote = RemoteController(tr, joints, ("box",), lockstep=self.lockstep)
+                try:
+                    for spec in specs:
+                        yield _one(ctx, spec, remote, self.transport, self.lockstep)
+                finally:
+                    remote.close()
+            finally:
+                tr.close()
+
+
 def sil_trials(
     ctx: TrialContext,
     mode: AvoidanceMode,
     *,
     transport: str = "zenoh",
     lockstep: bool = True,
-    domain: int = 0,
+    domain: int | None = None,
     notify: Callable[[str], None] | None = None,
-) -> Callable[[Sequence[TrialSpec]], Iterator[TrialResult]]:
-    """A trial runner (``specs -> results``) for :func:`pipeline.sim.campaign.run_campaign` that
-    runs each trial against a node process over ``transport`` (module docstring)."""
-    if ctx.config.sensing.oracle:
-        raise ConfigError(
-            "software in the loop needs tracked boxes: a tracker sends poses, not the oracle's twist"
-        )
-    node_opts, plant_opts = _endpoints(transport, domain)
-
-    def run(specs: Sequence[TrialSpec]) -> Iterator[TrialResult]:
-        if not specs:
-            return
-        with _node(ctx, mode, node_opts, lockstep) as line:
-            if notify is not None:
-                notify(line)
-            tr = open_transport(**plant_opts)
-            try:
-                prep0 = prepare(ctx)
-                remote = RemoteController(tr, tuple(prep0.scene.joint_names), ("box",), lockstep=lockstep)
-                try:
-                    for spec in specs:
-                        yield _one(ctx, spec, remote, transport, lockstep)
-                finally:
-                    remote.close()
-            finally:
-                tr.close()
-
-    return run
+) -> SilRunner:
+    """The :class:`SilRunner` of these settings."""
+    return SilRunner(ctx, mode, transport=transport, lockstep=lockstep, domain=domain, notify=notify)
 
 
 def _one(
@@ -216,4 +249,5 @@ def _one(
         "capture_to_command_ms": _stats(remote.capture_to_command, 1e3),
         "period_error_us": _stats(period_error, 1e6),
     }
+    remote.reset(-1 - spec.index, plant.obstacle_names)  # between trials: the node waits, no watchdog
     return TrialResult(index=spec.index, summary=summary, arrays=arrays)

@@ -62,10 +62,14 @@ class TelemetryController:
         self.inner.resync(command)
 
     def command(self, state: JointState) -> JointCommand:
+        return self.inner.command(state)
+
+    def after_command(self, command: JointCommand) -> None:
+        """Publish the telemetry of the tick that answered ``command`` (the node calls this once the
+        command is out, so that it costs the command no latency)."""
         c = self.inner
-        cmd = c.command(state)
         v, out = self._v, c.output
-        v[_T["stamp"]] = state.stamp
+        v[_T["stamp"]] = command.stamp
         v[_T["xdot"]] = out[O_AT.xdot : O_AT.xdot + 3]
         v[_T["gamma_box"]] = out[O_AT.gamma_box]
         seen = c.has_estimate(0)
@@ -76,7 +80,6 @@ class TelemetryController:
         v[_T["saturated_ticks"]] = c.saturated_ticks
         v[_T["relaxed_ticks"]] = c.relaxed_ticks
         self._publish(protocol.encode_telemetry(v))
-        return cmd
 
 
 def node_limits(ctx: TrialContext, acceleration: float) -> JointLimits:
