@@ -150,7 +150,9 @@ class SensingConfig:
     ``rest_angle_deg`` [deg] of the newest orientation, the controller uses the filter's pose with zero twist (the filter's velocity
     estimate of a resting object is noise, and the modulation multiplies its angular part by the
     lever arm: without this a box resting 1 m away kept the arm centimetres off its target).
-    ``rest_window = 0`` turns it off.
+    ``rest_window = 0`` turns it off. An object whose newest frame is older than ``hold_after``
+    [s] (a tracker that lost it) is held at the pose predicted for that moment, at rest: the
+    estimate is not extrapolated on for ever along a velocity nobody confirms.
     """
 
     rate: float = bounded(240.0, ge=1, le=10000, unit="Hz")
@@ -167,6 +169,7 @@ class SensingConfig:
     rest_tolerance: float = bounded(0.005, ge=0, le=1, unit="m")
     rest_angle_deg: float = bounded(5.0, ge=0, le=180, unit="deg")
     rest_min_span: float = bounded(0.025, ge=0, le=10, unit="s")
+    hold_after: float = bounded(0.1, gt=0, le=60, unit="s")
 
     def __post_init__(self) -> None:
         check_bounds(self, "sensing")

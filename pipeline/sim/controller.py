@@ -176,6 +176,7 @@ class Controller:
         if len(self._index) != len(self._names):
             raise DataError(f"obstacle names must be unique, got {list(self._names)}")
         self._predict = bool(sensing.predict)
+        self._hold_after = float(sensing.hold_after)
         tc = tracker_config(sensing)
         self._tracked = [
             _Tracked(
@@ -291,7 +292,13 @@ class Controller:
             s[B_AT.w : B_AT.w + 3] = 0.0
             return s
         if self._predict:
-            predict_state(f.state, t - f.time, tr.predicted)
+            dt = t - f.time
+            if dt > self._hold_after:  # lost: held where it was predicted to be then, at rest
+                predict_state(f.state, self._hold_after, tr.predicted)
+                tr.predicted[B_AT.v : B_AT.v + 3] = 0.0
+                tr.predicted[B_AT.w : B_AT.w + 3] = 0.0
+                return tr.predicted
+            predict_state(f.state, dt, tr.predicted)
             return tr.predicted
         return f.state
 
