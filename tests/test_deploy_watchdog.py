@@ -15,7 +15,7 @@ from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.runtime.node import Node, NodeConfig
 from pipeline.runtime.transport import MemoryTransport
 from pipeline.sil import protocol
-from pipeline.sil.host import TelemetryController, node_limits
+from pipeline.sil.host import HostedController, node_limits
 from pipeline.sil.remote import RemoteController
 from pipeline.sim.campaign import sample_trials
 from pipeline.sim.commands import load_inputs
@@ -36,7 +36,7 @@ def test_tracker_lost_mid_dodge_brakes_to_rest_within_limits(ctx) -> None:  # ty
     node_side, plant_side = MemoryTransport(domain=11), MemoryTransport(domain=11)
     tele = node_side.publisher(protocol.TOPIC_TELEMETRY, protocol.FLOAT_ARRAY)
     ack = node_side.publisher(protocol.TOPIC_FRAME_ACK, protocol.FLOAT_ARRAY)
-    ctrl = TelemetryController(build_controller(ctx, AvoidanceMode.DYNAMIC), tele.publish, ack.publish)
+    ctrl = HostedController(build_controller(ctx, AvoidanceMode.DYNAMIC), tele.publish, ack.publish)
     limits = node_limits(ctx, ACCEL)
     node = Node(ctrl, node_side, limits, cfg)
     remote = RemoteController(plant_side, tuple(prep.scene.joint_names), ("box",), lockstep=True, timeout=2.0)

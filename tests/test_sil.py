@@ -83,3 +83,25 @@ def test_two_boxes_over_the_wire(ctx, tmp_path: Path) -> None:  # type: ignore[n
     got = _arrays(run / "trials" / "000.npz")
     np.testing.assert_allclose(got["q"], ref.arrays["q"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(got["boxes_position"], ref.arrays["boxes_position"], rtol=0, atol=1e-9)
+
+
+def test_a_served_session_is_recorded_and_reads_back(ctx, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """``serve --record``: the node's topics land in one MCAP; ``pipeline ingest`` of its
+    ``flange/pose`` gives the flange path the plant had, and the session page reads it."""
+    from pipeline.ingest.sources import read_source
+    from pipeline.report.session import session_report
+
+    spec = sample_trials(ctx.config, 1, 0, AvoidanceMode.DYNAMIC)[0]
+    mcap = tmp_path / "session.mcap"
+    run = tmp_path / "run"
+    run_campaign(run, [spec], ctx, runner=sil_trials(ctx, AvoidanceMode.DYNAMIC, record=str(mcap)))
+    arrays = _arrays(run / "trials" / "000.npz")
+    (stream,) = read_source(str(mcap), "flange/pose", None)
+    # one flange pose per joint state (one per physics step, from t = 0, which ingest takes for an
+    # unset stamp: it orders by log time then); the trial recorded every record_every-th step
+    assert len(stream.t) == round(arrays["t"][-1] / 0.001) + 1 or len(stream.t) >= len(arrays["t"])
+    idx = np.round(arrays["t"] / 0.001).astype(int)
+    np.testing.assert_allclose(stream.x[idx], arrays["ee"], rtol=0, atol=1e-9)
+    m = session_report(mcap, tmp_path / "session.html")
+    assert m["joint_states"] == m["commands"] == len(stream.t)
+    assert (tmp_path / "session.html").stat().st_size > 10_000

@@ -101,10 +101,7 @@ def read_session(path: str | Path) -> Session:
                         (msg.log_time, _ns(m.header), [pp.x, pp.y, pp.z], [o.w, o.x, o.y, o.z])
                     )
                 elif t == "dodge/status":
-                    try:
-                        s.status.append((msg.log_time, dict(json.loads(m.data))))
-                    except (ValueError, TypeError):
-                        s.status.append((msg.log_time, {"text": str(m.data)}))
+                    s.status.append((msg.log_time, _status_values(m)))
             for _, ch, msg in reader.iter_messages(topics=js):
                 s.counts[ch.topic] = s.counts.get(ch.topic, 0) + 1
                 s.plots.setdefault(ch.topic, []).append((msg.log_time, json.loads(msg.data)))
@@ -218,6 +215,25 @@ def intervals(times: Sequence[int], flags: Sequence[bool], end: int) -> list[tup
     if start is not None:
         out.append((start, end))
     return out
+
+
+def _status_values(m: Any) -> dict[str, Any]:
+    """The fields of one ``dodge/status``: a ``diagnostic_msgs/DiagnosticArray`` (what the node
+    publishes: the key/value pairs of its first status, ``controller.dodging`` as ``dodging``) or a
+    ``std_msgs/String`` holding a JSON object."""
+    if hasattr(m, "status"):
+        out: dict[str, Any] = {}
+        for st in list(m.status)[:1]:
+            for kv in st.values:
+                out[str(kv.key)] = str(kv.value)
+            out.setdefault("level", int(st.level))
+        if "controller.dodging" in out:
+            out["dodging"] = out["controller.dodging"] not in ("0", "False", "false", "")
+        return out
+    try:
+        return dict(json.loads(m.data))
+    except (ValueError, TypeError):
+        return {"text": str(m.data)}
 
 
 def watchdog_events(s: Session) -> list[tuple[int, str, str]]:

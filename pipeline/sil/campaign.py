@@ -63,6 +63,7 @@ def _node_process(
     # A SIL plant tracks a box from its launch on (as the in-process host does): an obstacle not
     # seen yet is not a silent tracker. Lockstep runs slower than the wall clock, so there the
     # watchdogs (wall clock) must not fire. After the last trial no joint state comes: stop soon.
+    record, live = transport.pop("_record"), transport.pop("_live")
     if transport.pop("_lockstep"):
         cfg = NodeConfig(
             state_timeout=10.0,
@@ -82,6 +83,8 @@ def _node_process(
         ready=lambda line: ready.put(line),
         stop=stop,
         signals=True,
+        record=record,
+        live=live,
     )
     result.put(summary)
 
@@ -102,14 +105,27 @@ def _endpoints(kind: str, domain: int) -> tuple[dict[str, Any], dict[str, Any]]:
 
 @contextlib.contextmanager
 def _node(
-    ctx: TrialContext, mode: AvoidanceMode, node_opts: dict[str, Any], lockstep: bool, summary: dict[str, Any]
+    ctx: TrialContext,
+    mode: AvoidanceMode,
+    node_opts: dict[str, Any],
+    lockstep: bool,
+    summary: dict[str, Any],
+    record: str | None = None,
+    live: int | None = None,
 ) -> Iterator[str]:
     """A node process for the context's block; its summary lands in ``summary`` at the end."""
     spawn = mp.get_context("spawn")
     ready, stop, result = spawn.Queue(), spawn.Event(), spawn.Queue()
     proc = spawn.Process(
         target=_node_process,
-        args=(ctx, int(mode), {**node_opts, "_lockstep": lockstep}, ready, stop, result),
+        args=(
+            ctx,
+            int(mode),
+            {**node_opts, "_lockstep": lockstep, "_record": record, "_live": live},
+            ready,
+            stop,
+            result,
+        ),
         daemon=True,
     )
     proc.start()
@@ -180,6 +196,8 @@ class SilRunner:
         lockstep: bool = True,
         domain: int | None = None,
         notify: Callable[[str], None] | None = None,
+        record: str | None = None,
+        live: int | None = None,
     ) -> None:
         if ctx.config.sensing.oracle:
             raise ConfigError(
@@ -189,6 +207,7 @@ class SilRunner:
             domain = 0 if transport == "zenoh" else random.SystemRandom().randint(1, 200)
         self.ctx, self.mode, self.transport, self.lockstep = ctx, AvoidanceMode(mode), transport, lockstep
         self.notify = notify
+        self.record, self.live = record, live
         self.node_opts, self.plant_opts = _endpoints(transport, domain)
         self.node_summary: dict[str, Any] = {}
 
@@ -196,7 +215,9 @@ class SilRunner:
         if not specs:
             return
         ctx = self.ctx
-        with _node(ctx, self.mode, self.node_opts, self.lockstep, self.node_summary) as line:
+        with _node(
+            ctx, self.mode, self.node_opts, self.lockstep, self.node_summary, self.record, self.live
+        ) as line:
             if self.notify is not None:
                 self.notify(line)
             tr = open_transport(**self.plant_opts)
@@ -220,9 +241,21 @@ def sil_trials(
     lockstep: bool = True,
     domain: int | None = None,
     notify: Callable[[str], None] | None = None,
+    record: str | None = None,
+    live: int | None = None,
 ) -> SilRunner:
-    """The :class:`SilRunner` of these settings."""
-    return SilRunner(ctx, mode, transport=transport, lockstep=lockstep, domain=domain, notify=notify)
+    """The :class:`SilRunner` of these settings (``record``: the node's session MCAP; ``live``: its
+    live view's port)."""
+    return SilRunner(
+        ctx,
+        mode,
+        transport=transport,
+        lockstep=lockstep,
+        domain=domain,
+        notify=notify,
+        record=record,
+        live=live,
+    )
 
 
 def _one(

@@ -42,6 +42,9 @@ from pipeline.sim.wholearm import WI_SLACK
 
 __all__ = ["Controller", "ObstacleFilter", "RestDetector", "chain_index", "tracker_config"]
 
+#: the status says ``dodging`` while the nearest obstacle's Γ at the flange is below this (the
+#: modulation's weight 1/Γ^(1/ρ) is then above ~0.45 for the paper's ρ = 2)
+DODGING_GAMMA = 5.0
 #: where an obstacle without any frame is taken to be: at rest, far from any arm [m]
 FAR_AWAY = (10.0, 10.0, 0.0)
 
@@ -195,6 +198,10 @@ class Controller:
         n_pts = len(self._pts) if self.mode != AvoidanceMode.NONE else 0
         buffers = prep.tick_buffers(self.mode, self.estimates, n_pts)
         self._Xc, self._Jc, self.output = buffers.Xc, buffers.Jc, buffers.out
+        self.obstacle_rows = (
+            buffers.rows
+        )  # the tick's packed obstacles: the boxes (as seen this tick), the table
+        self.target = np.asarray(prep.target, dtype=float).copy()
         self._buffers = tuple(buffers)  # a plain tuple: numba's fast dispatch (see TickBuffers)
         self._J = np.zeros((3, self._m.nv))
         self._Jtmp = np.zeros((3, self._m.nv))
@@ -272,6 +279,7 @@ class Controller:
             "rejected_frames": self.rejected_frames,
             "newest_frame": newest if math.isfinite(newest) else -1.0,
             "gamma_min": float(self.output[O_AT.gamma_box]),
+            "dodging": int(float(self.output[O_AT.gamma_box]) < DODGING_GAMMA),
             "at_rest": sum(tr.rest.at_rest for tr in self._tracked),
         }
 
@@ -334,6 +342,20 @@ class Controller:
         advance_reference(self.q_ref, qdot, self.period, self._q_lo, self._q_hi)
         self.ticks += 1
         return qdot
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The controller's own kinematic state (``MjData`` of its model at the last joint state)."""
+        return self._d
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The kinematic model (the arm and the table; used for kinematics only)."""
+        return self._m
+
+    @property
+    def site_name(self) -> str:
+        return str(mujoco.mj_id2name(self._m, mujoco.mjtObj.mjOBJ_SITE, self._site))
 
     @property
     def flange(self) -> np.ndarray:
