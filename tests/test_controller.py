@@ -118,3 +118,27 @@ def test_a_resting_box_neither_stalls_nor_shakes_the_arm(
     assert ctrl.has_estimate(0) and ctrl.status()["at_rest"] == 1
     assert plant.max_dev < 0.005, plant.max_dev
     assert not plant.any_contact
+
+
+def test_a_new_target_moves_the_attractor(ctx: TrialContext) -> None:
+    """``set_target``: the arm, at rest at the old attractor with no obstacle near, converges to
+    the new one (the learned motion translated); a non-finite target is refused."""
+    from pipeline.sim.spec import TrialSpec
+    from pipeline.sim.trial import run_in_process
+
+    spec = TrialSpec(
+        index=0, seed=3, avoidance=AvoidanceMode.DYNAMIC, box_speed=0.0, box_spin_deg=0.0,
+        heading_deg=180.0, launch_distance=1.0, aim_dx=0.0, aim_dy=0.0, yaw_deg=0.0,
+        duration=4.0, max_duration=4.0,
+    )  # fmt: skip
+    prep = prepare(ctx)
+    plant = Plant(spec, ctx.config, prep)
+    ctrl = trial_controller(spec, ctx.config, prep, plant)
+    with pytest.raises(DataError, match="finite"):
+        ctrl.set_target(np.array([0.5, np.nan, 0.3]))
+    new = prep.target + np.array([0.0, 0.08, 0.05])
+    ctrl.set_target(new)
+    run_in_process(plant, ctrl)
+    flange = plant.d.site_xpos[plant.sc.site]
+    assert np.linalg.norm(flange - new) < 0.005, np.linalg.norm(flange - new)
+    assert np.linalg.norm(flange - prep.target) > 0.08

@@ -153,12 +153,22 @@ def _node(
             proc.join(timeout=5.0)
 
 
-def run_realtime(plant: Plant, ctrl: RemoteController, period_error: list[float]) -> None:
+def run_realtime(
+    plant: Plant,
+    ctrl: RemoteController,
+    period_error: list[float],
+    *,
+    on_step: Callable[[Plant], None] | None = None,
+    stop: Any = None,
+) -> None:
     """The plant on the wall clock: physics step ``k`` at ``t0 + k dt`` (sleeping in between; the
-    lateness of each step start goes to ``period_error`` [s])."""
+    lateness of each step start goes to ``period_error`` [s]). ``on_step(plant)`` after each
+    step's command (a live view); ``stop`` (an event) ends the trial early."""
     dt = plant.dt
     t0 = time.perf_counter()
     for step in range(plant.max_steps + 1):
+        if stop is not None and step % 100 == 0 and stop.is_set():
+            break
         due = t0 + step * dt
         now = time.perf_counter()
         if due - now > 2e-4:
@@ -172,6 +182,8 @@ def run_realtime(plant: Plant, ctrl: RemoteController, period_error: list[float]
             plant.apply(ctrl.command(plant.joint_state()))
             if ctrl.saturated:
                 plant.sat_flag = True
+        if on_step is not None:
+            on_step(plant)
         if plant.record_due():
             plant.record(ctrl)
         if plant.finished():

@@ -34,8 +34,8 @@ from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
 from pipeline.errors import DataError
 from pipeline.sim.control import B_LEN, O_AT
-from pipeline.sim.control.layout import B_AT
-from pipeline.sim.control.tick import arm_tick, boxes_tick
+from pipeline.sim.control.layout import B_AT, P_AT
+from pipeline.sim.control.tick import TickBuffers, arm_tick, boxes_tick
 from pipeline.sim.scene import advance_reference
 from pipeline.sim.tracking import BoxTracker, TrackerConfig, predict_state
 from pipeline.sim.wholearm import WI_SLACK
@@ -45,6 +45,8 @@ __all__ = ["Controller", "ObstacleFilter", "RestDetector", "chain_index", "track
 #: the status says ``dodging`` while the nearest obstacle's Γ at the flange is below this (the
 #: modulation's weight 1/Γ^(1/ρ) is then above ~0.45 for the paper's ρ = 2)
 DODGING_GAMMA = 5.0
+#: index of the packed parameters ``P`` in the tick's buffers
+_P_INDEX = TickBuffers._fields.index("P")
 #: where an obstacle without any frame is taken to be: at rest, far from any arm [m]
 FAR_AWAY = (10.0, 10.0, 0.0)
 
@@ -198,10 +200,11 @@ class Controller:
         n_pts = len(self._pts) if self.mode != AvoidanceMode.NONE else 0
         buffers = prep.tick_buffers(self.mode, self.estimates, n_pts)
         self._Xc, self._Jc, self.output = buffers.Xc, buffers.Jc, buffers.out
-        self.obstacle_rows = (
-            buffers.rows
-        )  # the tick's packed obstacles: the boxes (as seen this tick), the table
-        self.target = np.asarray(prep.target, dtype=float).copy()
+        # the tick's packed obstacles: the boxes (as seen this tick), then the table
+        self.obstacle_rows = buffers.rows
+        self._attractor = np.asarray(prep.target, dtype=float).copy()  # the model's x*
+        self.target = self._attractor.copy()
+        self._own_params: np.ndarray | None = None
         self._buffers = tuple(buffers)  # a plain tuple: numba's fast dispatch (see TickBuffers)
         self._J = np.zeros((3, self._m.nv))
         self._Jtmp = np.zeros((3, self._m.nv))
@@ -257,7 +260,18 @@ class Controller:
         tr.stamp = frame.stamp
 
     def set_target(self, position: np.ndarray) -> None:
-        raise DataError("moving the target is not supported by this controller yet")
+        """Move the attractor to ``position`` (3,) [m]: the learned motion is translated with it
+        (``f(x − (position − x*))``; stable, its Lyapunov function translated too). Refuses a
+        non-finite target (:class:`~pipeline.errors.DataError`)."""
+        p = np.asarray(position, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise DataError(f"a target must be 3 finite numbers [m], got {np.asarray(position).tolist()}")
+        if self._own_params is None:  # the prepared parameters are shared: take a copy first
+            b = list(self._buffers)
+            self._own_params = b[_P_INDEX] = b[_P_INDEX].copy()
+            self._buffers = tuple(b)
+        self._own_params[P_AT.target_shift : P_AT.target_shift + 3] = p - self._attractor
+        self.target = p.copy()
 
     def command(self, state: JointState) -> JointCommand:
         """One control tick (module docstring) answering ``state``."""

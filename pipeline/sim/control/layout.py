@@ -42,6 +42,7 @@ PARAMS = _layout(
         ("slide", 1),  # tangential slide of the shared modulation kernel (0: the paper's field)
         ("speed_gain", 1),  # [s/m] box envelope scaled by (1 + gain |v_box|)
         ("max_ds_speed", 1),  # [m/s] cap on |f(x)| (0: none)
+        ("target_shift", 3),  # [m] the attractor moved by this much: f evaluated at x - shift
         ("points_gamma", 1),  # extra control points join the IK while their Γ of the box < this
     ],
 )

@@ -60,7 +60,9 @@ class ControlParams:
     table is an obstacle; ``box_quat``: envelope orientation in the box frame (w x y z); ``slide``: the
     modulation's tangential slide; ``extraction_time`` τ [s]; ``speed_gain`` [s/m]: box envelope
     scaled by ``1 + gain |v_box|``; ``max_ds_speed`` [m/s]: cap on ``|f(x)|`` (0: none);
-    ``points_gamma``: extra control points join the IK while their Γ of the box is below it.
+    ``points_gamma``: extra control points join the IK while their Γ of the box is below it;
+    ``target_shift`` [m]: the attractor moved by this much (the learned motion translated with it,
+    ``f(x − shift)``; a new target of the node's ``target`` topic).
     """
 
     mode: AvoidanceMode
@@ -79,6 +81,7 @@ class ControlParams:
     extraction_time: float = 0.1
     speed_gain: float = 0.0
     max_ds_speed: float = 0.0
+    target_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
     points_gamma: float = 3.0
 
     def __post_init__(self) -> None:
@@ -114,6 +117,7 @@ def pack_params(c: ControlParams) -> np.ndarray:
         "speed_gain": c.speed_gain,
         "max_ds_speed": c.max_ds_speed,
         "points_gamma": c.points_gamma,
+        "target_shift": c.target_shift,
     }
     for name in PARAMS.names:
         P[PARAMS.slice(name)] = values[name]

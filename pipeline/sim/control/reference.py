@@ -102,7 +102,7 @@ def reference_tick(
     the IK plain numpy. Returns ``xdot`` (3,), ``qdot`` (7,), ``ratio``.
     """
     x = np.asarray(x, float)
-    f = model.f(x)
+    f = model.f(x - np.asarray(c.target_shift, float))
     fn = float(np.linalg.norm(f))
     if c.max_ds_speed > 0 and fn > c.max_ds_speed:
         f = f * (c.max_ds_speed / fn)

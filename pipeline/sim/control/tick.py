@@ -342,8 +342,12 @@ def _extra_points(
 def _ds_velocity(
     x: np.ndarray, S: np.ndarray, P: np.ndarray, f: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover
-    """``f(x)`` into ``f``, its norm into ``out[O_AT.f_norm]``, then the DS's speed cap (direction kept)."""
-    _seds_f(x, S, f)
+    """``f(x − shift)`` (the attractor moved by ``P[P_AT.target_shift]``) into ``f``, its norm into
+    ``out[O_AT.f_norm]``, then the DS's speed cap (direction kept)."""
+    xs = np.empty(3)
+    for i in range(3):
+        xs[i] = x[i] - P[P_AT.target_shift + i]
+    _seds_f(xs, S, f)
     out[O_AT.f_norm] = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
     if P[P_AT.max_ds_speed] > 0.0 and out[O_AT.f_norm] > P[P_AT.max_ds_speed]:
         sc = P[P_AT.max_ds_speed] / out[O_AT.f_norm]
