@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.sim.sweep import Campaign, default_campaign, run_sweep
+from pipeline.sim.sweep import Campaign, SweepOptions, default_campaign, run_sweep
 
 GRID = ["box_speed=0.6:2.5:10", "box_spin_deg=40:240:5"]
 
@@ -184,15 +184,10 @@ def main(argv: list[str] | None = None) -> int:
             out = Path(tmp) / "sweep"
             c0 = time.process_time()
             t0 = time.perf_counter()
-            run_sweep(
-                out,
-                GRID,
-                trials_per_cell=args.trials_per_cell,
-                modes=("dynamic",),
-                backend=backend,
-                workers=args.workers,
-                campaign=camp,
+            opts = SweepOptions(
+                grid=tuple(GRID), trials_per_cell=args.trials_per_cell, backend=backend, workers=args.workers
             )
+            run_sweep(out, opts, campaign=camp)
             wall = time.perf_counter() - t0
             driver_cpu = time.process_time() - c0
             results[backend], inside = _results(out)

@@ -222,6 +222,14 @@ BoxShapeOpt = Annotated[
 SeedOpt = Annotated[
     int, typer.Option("--seed", help="Seed of the trial sampler (trial i is the same in every mode).")
 ]
+
+
+def _modes(avoidance: list[Avoidance] | None) -> tuple[AvoidanceMode, ...]:
+    """The ``--avoidance`` choices as :class:`AvoidanceMode` values (default: dynamic): the one place
+    a mode's label is parsed; everything below takes the enum."""
+    return tuple(AvoidanceMode.parse(a.value) for a in avoidance) if avoidance else (AvoidanceMode.DYNAMIC,)
+
+
 AvoidanceOpt = Annotated[
     list[Avoidance] | None, typer.Option("--avoidance", help="Avoidance mode(s); repeat for several.")
 ]
@@ -274,30 +282,24 @@ def simulate(
 ) -> None:
     """Run closed-loop MuJoCo dodge trials of the KUKA arm against a sliding, spinning box."""
     from pipeline.compose import simulate as run_simulate
+    from pipeline.sim.commands import SimulateOptions
 
-    modes = [a.value for a in (avoidance or [Avoidance(AvoidanceMode.DYNAMIC.label)])]
-    _emit(
-        run_simulate(
-            out,
-            config=config,
-            model=model,
-            shape=shape,
-            trials=trials,
-            seed=seed,
-            modes=modes,
-            preset=preset,
-            oracle=oracle,
-            robot=robot,
-            workers=workers,
-            backend=backend,
-            address=address,
-            record=record,
-            record_all=record_all,
-            progress=Progress(),
-            notify=_note,
-            task=task,
-        )
+    options = SimulateOptions(
+        config=config,
+        model=model,
+        shape=shape,
+        trials=trials,
+        seed=seed,
+        modes=_modes(avoidance),
+        preset=preset,
+        oracle=oracle,
+        robot=robot,
+        workers=workers,
+        backend=backend,
+        address=address,
+        task=task,
     )
+    _emit(run_simulate(out, options, record=record, record_all=record_all, progress=Progress(), notify=_note))
 
 
 def _note(line: str) -> None:
@@ -359,24 +361,21 @@ def sweep(
 ) -> None:
     """Sweep a grid of scenario/controller parameters: dodge trials per cell, success heatmaps."""
     from pipeline.compose import sweep as run_sweep
+    from pipeline.sim.sweep import SweepOptions
 
-    modes = [a.value for a in (avoidance or [Avoidance(AvoidanceMode.DYNAMIC.label)])]
-    _emit(
-        run_sweep(
-            out,
-            grid,
-            trials_per_cell=trials_per_cell,
-            modes=modes,
-            config=config,
-            seed=seed,
-            backend=backend,
-            address=address,
-            workers=workers,
-            model=model,
-            shape=shape,
-            progress=Progress(),
-        )
+    options = SweepOptions(
+        grid=tuple(grid),
+        trials_per_cell=trials_per_cell,
+        modes=_modes(avoidance),
+        config=config,
+        seed=seed,
+        backend=backend,
+        address=address,
+        workers=workers,
+        model=model,
+        shape=shape,
     )
+    _emit(run_sweep(out, options, progress=Progress()))
 
 
 # --------------------------------------------------------------------------- report
@@ -412,23 +411,20 @@ def report(
 ) -> None:
     """Write a self-contained HTML report (and metrics.json) from run folders."""
     from pipeline.compose import report as run_report
+    from pipeline.report.commands import ReportOptions
 
-    _emit(
-        run_report(
-            runs,
-            out,
-            check=check,
-            lasa=lasa,
-            model=model,
-            demos=demos,
-            shape=shape,
-            cloud=cloud,
-            config=config,
-            bench=bench,
-            update=update_baseline,
-            progress=Progress(),
-        )
+    options = ReportOptions(
+        check=check,
+        lasa=lasa,
+        model=model,
+        demos=demos,
+        shape=shape,
+        cloud=cloud,
+        config=config,
+        bench=tuple(bench or ()),
+        update=update_baseline,
     )
+    _emit(run_report(runs, out, options, progress=Progress()))
 
 
 # --------------------------------------------------------------------------- tools around the stages

@@ -42,6 +42,7 @@ from pipeline.artifacts import (
     save_json,
     save_npz,
 )
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.errors import DataError
 from pipeline.stats import wilson_interval
 
@@ -389,7 +390,11 @@ def aggregate(trials: Sequence[TrialSummary], avoidance: str | None = None) -> A
         for b in t.contact_bodies:
             bodies[b] = bodies.get(b, 0) + 1
     ctrl = [c for c in (t.control_time_us for t in trials) if c is not None]
-    mode = avoidance if avoidance is not None else (trials[0].avoidance if trials else "dynamic")
+    mode = (
+        avoidance
+        if avoidance is not None
+        else (trials[0].avoidance if trials else AvoidanceMode.DYNAMIC.label)
+    )
     reach = [t for t in trials if t.reached is not None]
     ttr = [t.time_to_reach for t in reach if t.reached and t.time_to_reach is not None]
     return Aggregate(
@@ -468,6 +473,11 @@ class RunHeader:
     ``shape``, ``robot``) as the run was given them; ``params``: further creation parameters
     (preset, oracle, the sweep cell). A folder is resumed only by a header with the same config,
     avoidance mode, seed and inputs; ``trials`` may differ (a longer run extends it).
+
+    ``scene``: the run's resolved scene (what the report draws: docs/architecture.md, ``run/1``),
+    written as ``run.json``'s ``scene``; derived from the config and the inputs, so never compared
+    on resume (a folder written before it gains it). A ``"scene"`` key of ``params`` is taken as
+    the scene (:func:`pipeline.sim.campaign.run_campaign` passes its ``run_info`` as the params).
     """
 
     avoidance: str
@@ -476,6 +486,15 @@ class RunHeader:
     config: Mapping[str, Any]
     inputs: Mapping[str, str] = field(default_factory=dict)
     params: Mapping[str, Any] = field(default_factory=dict)
+    scene: Mapping[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        if "scene" in self.params:
+            params = dict(self.params)
+            scene = params.pop("scene")
+            object.__setattr__(self, "params", params)
+            if self.scene is None:
+                object.__setattr__(self, "scene", scene)
 
     def to_json(self) -> dict[str, Any]:
         config = _plain(dict(self.config))
@@ -489,6 +508,7 @@ class RunHeader:
             **self.inputs,
             input_digests=self.digests(),
             config=config,
+            **({"scene": _plain(dict(self.scene))} if self.scene is not None else {}),
         )
 
     def digests(self) -> dict[str, str]:

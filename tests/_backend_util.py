@@ -189,18 +189,14 @@ def toy_campaign(only: tuple[float, float] | None = None, **context_kw: Any) -> 
 def toy_sweep(
     out: Path, grid: tuple[str, ...] = ("box_speed=0.6:2.0:3", "safety_factor=1,1.5"), **kw: Any
 ) -> list[str]:
-    args = {
-        "trials_per_cell": 6,
-        "modes": ("dynamic", "none"),
-        "seed": 4,
-        "workers": 1,
-        "aliases": TOY_ALIASES,
-    }
-    args.update(kw)
-    args.setdefault("campaign", toy_campaign())
+    from pipeline.avoidance.modes import AvoidanceMode
     from pipeline.compose import sweep  # the command: the sweep, then its page
+    from pipeline.sim.sweep import SweepOptions
 
-    return sweep(out, list(grid), **args)
+    campaign = kw.pop("campaign", None) or toy_campaign()
+    args: dict[str, Any] = {"trials_per_cell": 6, "modes": ("dynamic", "none"), "seed": 4, "workers": 1, **kw}
+    args["modes"] = tuple(AvoidanceMode.parse(m) for m in args["modes"])
+    return sweep(out, SweepOptions(grid=tuple(grid), **args), campaign=campaign, aliases=TOY_ALIASES)
 
 
 def trial_files(out: Path) -> dict[str, tuple[dict[str, Any], np.ndarray]]:

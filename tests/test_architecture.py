@@ -9,6 +9,7 @@ import its own package and packages of lower layers; a package of the same layer
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 from pathlib import Path
 
@@ -17,40 +18,43 @@ from conftest import REPO
 
 PKG = REPO / "pipeline"
 
-#: Lowest first. A "package" is ``pipeline`` itself (its ``__init__``: the version), a top-level
-#: module (``pipeline.runs``) or a sub-package (``pipeline.sim``).
-LAYERS: list[tuple[str, ...]] = [
-    (
-        "pipeline",
-        "pipeline.errors",
-        "pipeline.config",
-        "pipeline.stats",
-        "pipeline.artifacts",
-        "pipeline.so3",
-        "pipeline.packed",
-    ),
-    ("pipeline.geometry", "pipeline.ingest", "pipeline.seds", "pipeline.avoidance", "pipeline.robots"),
-    ("pipeline.runs", "pipeline.controller"),
-    ("pipeline.sim", "pipeline.report", "pipeline.runtime"),
-    ("pipeline.compose", "pipeline.sil"),
-    ("pipeline.bench",),
-    ("pipeline.cli",),
-]
+ARCHITECTURE = REPO / "docs" / "architecture.md"
 
-#: Imports allowed between two packages of the same layer (importer -> imported).
-SAME_LAYER: dict[str, set[str]] = {
-    "pipeline.errors": {"pipeline"},
-    "pipeline.config": {"pipeline", "pipeline.errors"},
-    "pipeline.stats": {"pipeline", "pipeline.errors"},
-    "pipeline.artifacts": {"pipeline", "pipeline.errors"},
-    "pipeline.so3": {"pipeline", "pipeline.errors"},
-    "pipeline.packed": {"pipeline", "pipeline.errors"},
-    "pipeline.seds": {"pipeline.ingest"},  # the fit reads demos
-    "pipeline.avoidance": {"pipeline.geometry", "pipeline.seds"},  # shapes; a DS to modulate
-    # pipeline.sim and pipeline.report never import each other: pipeline.compose joins them
-    # pipeline.sim and pipeline.runtime (the two hosts of pipeline.controller) never import each other
-    "pipeline.sil": {"pipeline.compose"},
-}
+
+def _names(cell: str) -> list[str]:
+    """The packages a cell of the module map names: the words in backticks outside parentheses
+    (parentheses hold comments), a bare name standing for ``pipeline.NAME``."""
+    text = re.sub(r"\([^()]*\)", "", cell)
+    names = re.findall(r"`([A-Za-z_][\w.]*)`", text)
+    return [n if n == "pipeline" or n.startswith("pipeline.") else f"pipeline.{n}" for n in names]
+
+
+def read_module_map(text: str) -> tuple[list[tuple[str, ...]], dict[str, set[str]]]:
+    """The layers (lowest first) and the same-layer edges of the module map in docs/architecture.md
+    (``text``): each table row ``| Ln | packages | owns | may also import (same layer) |``."""
+    rows = re.findall(r"^\| L(\d+) \|(.*)\|\s*$", text, flags=re.M)
+    assert rows, "no module map rows (| Ln | packages | owns | may also import |) in docs/architecture.md"
+    layers: dict[int, list[str]] = {}
+    same: dict[str, set[str]] = {}
+    for level, rest in rows:
+        cells = [c.strip() for c in rest.split(" | ")]
+        assert len(cells) == 3, f"module map row L{level} needs 4 cells, got {1 + len(cells)}: {rest[:60]}"
+        pkgs = _names(cells[0])
+        assert pkgs, f"module map row L{level} names no package"
+        layers.setdefault(int(level), []).extend(pkgs)
+        for pkg in pkgs:
+            allowed = set(_names(cells[2])) - {pkg}
+            if allowed:
+                same[pkg] = allowed
+    assert sorted(layers) == list(range(len(layers))), f"layers must be L0..Ln, got {sorted(layers)}"
+    return [tuple(layers[i]) for i in sorted(layers)], same
+
+
+#: Lowest first (the module map of docs/architecture.md). A "package" is ``pipeline`` itself (its
+#: ``__init__``: the version), a top-level module (``pipeline.runs``) or a sub-package
+#: (``pipeline.sim``). ``SAME_LAYER``: the imports allowed between two packages of the same layer
+#: (importer -> imported).
+LAYERS, SAME_LAYER = read_module_map(ARCHITECTURE.read_text(encoding="utf-8"))
 
 LAYER_OF = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
 
@@ -116,9 +120,26 @@ def _edges() -> list[tuple[str, int, str, str]]:
     return edges
 
 
+def test_the_module_map_is_read_from_the_page() -> None:
+    """The table's cells parse as documented: backticked names, comments in parentheses."""
+    assert LAYERS[0][0] == "pipeline" and "pipeline.errors" in LAYERS[0]
+    assert LAYERS[-1] == ("pipeline.cli",)
+    assert SAME_LAYER["pipeline.seds"] == {"pipeline.ingest"}
+    assert SAME_LAYER["pipeline.sil"] == {"pipeline.compose"}
+    assert SAME_LAYER["pipeline.errors"] == {"pipeline"}  # a package never lists itself
+    assert "pipeline.sim" not in SAME_LAYER.get("pipeline.report", set())  # "(never `sim`)" is a comment
+    table = (
+        "| L0 | `pipeline` (version), `errors` | x (`y`) | `errors` (`z`) |\n| L1 | `pipeline.a` | o |  |\n"
+    )
+    assert read_module_map(table) == (
+        [("pipeline", "pipeline.errors"), ("pipeline.a",)],
+        {"pipeline": {"pipeline.errors"}},
+    )
+
+
 def test_every_package_is_in_the_map() -> None:
     packages = {_package(_module_name(p)) for p in PKG.rglob("*.py")}
-    assert packages - set(LAYER_OF) == set(), "add the new package to LAYERS (and docs/architecture.md)"
+    assert packages - set(LAYER_OF) == set(), "add the new package to the module map of docs/architecture.md"
 
 
 def test_imports_follow_the_layers() -> None:

@@ -192,23 +192,23 @@ def test_ray_worker_killed_mid_sweep_then_rerun_completes(ray_runtime, tmp_path)
 
 @pytest.mark.slow  # compiles the scene and kernels in this process
 def test_simulate_without_ray_says_what_to_install(monkeypatch, tmp_path):
-    from pipeline.sim.commands import run_simulate
+    from pipeline.sim.commands import SimulateOptions, run_simulate
 
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(
         ConfigError, match=r"needs Ray, which is not installed: pip install 'dodge-pipeline\[ray\]'"
     ):
-        run_simulate(tmp_path / "run", trials=2, backend="ray")
+        run_simulate(tmp_path / "run", SimulateOptions(trials=2, backend="ray"))
     assert not list(tmp_path.glob("run/trials/*"))
 
 
 @pytest.mark.slow
 def test_simulate_on_ray_matches_local(ray_runtime, tmp_path):
     """`pipeline simulate --backend ray` writes the same trial files as the local pool."""
-    from pipeline.sim.commands import run_simulate
+    from pipeline.sim.commands import SimulateOptions, run_simulate
 
     for backend in ("local", "ray"):
-        run_simulate(tmp_path / backend, trials=4, seed=3, workers=2, backend=backend)
+        run_simulate(tmp_path / backend, SimulateOptions(trials=4, seed=3, workers=2, backend=backend))
     for js in sorted((tmp_path / "local" / "trials").glob("*.json")):
         a = json.loads(js.read_text())
         b = json.loads((tmp_path / "ray" / "trials" / js.name).read_text())

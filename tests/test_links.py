@@ -12,7 +12,9 @@ import pytest
 from _report_util import make_run_folder
 
 from pipeline.artifacts import load_json
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.errors import DataError
+from pipeline.report.commands import ReportOptions
 from pipeline.report.commands import run_report as bare_report
 from pipeline.report.figures import closest_link_at, link_clearance_figure
 from pipeline.runs import RunFolder, TrialSummary, aggregate, link_stats, run_metrics
@@ -132,10 +134,12 @@ def test_closest_link_at_the_closest_approach():
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from pipeline.sim.commands import run_simulate
+    from pipeline.sim.commands import SimulateOptions, run_simulate
 
     out = tmp_path_factory.mktemp("links") / "run"
-    run_simulate(out, trials=3, seed=0, modes=["dynamic", "none"], workers=1)
+    run_simulate(
+        out, SimulateOptions(trials=3, seed=0, modes=(AvoidanceMode.DYNAMIC, AvoidanceMode.NONE), workers=1)
+    )
     return out
 
 
@@ -163,7 +167,7 @@ def test_report_shows_the_per_link_figure_and_counts(campaign: Path, tmp_path: P
     out = tmp_path / "report.html"
     cfg = tmp_path / "report.toml"
     cfg.write_text("keyframes = 0\nviewer_trials_per_mode = 1\n")
-    bare_report([campaign], out, config=cfg)
+    bare_report([campaign], out, ReportOptions(config=cfg))
     html = out.read_text(encoding="utf-8")
     metrics = load_json(out.with_name("metrics.json"), "metrics")
     run_top = load_json(campaign / "metrics.json", "metrics")
@@ -192,7 +196,7 @@ def test_report_of_old_format_trials_has_no_link_section(tmp_path: Path):
     out = tmp_path / "r" / "report.html"
     cfg = tmp_path / "report.toml"
     cfg.write_text("keyframes = 0\n")
-    bare_report([run], out, config=cfg)
+    bare_report([run], out, ReportOptions(config=cfg))
     html = out.read_text(encoding="utf-8")
     assert 'id="links"' not in html and "links" not in _figures(html)["figures"]
     assert "links" not in load_json(out.with_name("metrics.json"), "metrics")["modes"]["dynamic"]

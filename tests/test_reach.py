@@ -12,13 +12,14 @@ import pytest
 from _reach_util import bundled_reach_model, demo_starts_of, lasa_reach_demos, with_starts
 from conftest import assert_clean_error, run_cli
 
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.errors import ConfigError, DataError
 from pipeline.ingest.demos import load_demos
 from pipeline.robots import builtin_robot
 from pipeline.runs import TrialSummary, aggregate
 from pipeline.seds.model import SedsModel
 from pipeline.sim.campaign import sample_trials
-from pipeline.sim.commands import default_model_path, load_inputs, simulate
+from pipeline.sim.commands import SimulateOptions, default_model_path, load_inputs, simulate
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.reach import (
     GRAVITY,
@@ -170,8 +171,9 @@ def test_sample_reach_meeting_point_on_the_nominal_path(model):
 @pytest.fixture(scope="module")
 def reach_run(reach_model, tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
+    modes = (AvoidanceMode.NONE, AvoidanceMode.DYNAMIC)
     res = simulate(
-        out, model=reach_model, trials=6, seed=1, modes=["none", "dynamic"], task="reach", workers=2
+        out, SimulateOptions(model=reach_model, trials=6, seed=1, modes=modes, task="reach", workers=2)
     )
     return out, res
 
@@ -256,13 +258,13 @@ def test_lasa_reach_demos_in_the_workspace():
 
 def test_report_reach_section(reach_run, reach_model):
     from pipeline.report import sections as S
-    from pipeline.report.commands import build_report
+    from pipeline.report.commands import ReportOptions, build_report
     from pipeline.report.config import ReportConfig
     from pipeline.report.inputs import read_inputs
 
     out, res = reach_run
     demos = reach_model.parent / "demos_ros1.npz"  # written by bundled_reach_model
-    inputs = read_inputs([out / "none", out / "dynamic"], cfg=ReportConfig(), demos=demos)
+    inputs = read_inputs([out / "none", out / "dynamic"], ReportOptions(demos=demos), cfg=ReportConfig())
     page, metrics, _ = build_report(inputs, do_gate=False)
     assert 'id="reach"' in page and 'data-fig="reach"' in page
     for mode in ("none", "dynamic"):

@@ -22,10 +22,11 @@ from _report_util import (
 from conftest import assert_clean_error, run_cli
 
 from pipeline.artifacts import load_json, save_json
-from pipeline.compose import report as run_report  # the command, with the simulation's hooks
+from pipeline.compose import report as run_report
 from pipeline.errors import ConfigError, DataError, SchemaError
 from pipeline.geometry.superquadric import Superquadric, quaternion_to_matrix
 from pipeline.report import figures as F
+from pipeline.report.commands import ReportOptions  # the command, with the simulation's hooks
 from pipeline.report.commands import run_report as bare_report  # without the simulation's hooks
 from pipeline.report.html import esc, json_for_script, tag
 from pipeline.report.keyframes import keyframe_indices
@@ -57,12 +58,14 @@ def full_report(artifacts: dict[str, Path]) -> tuple[Path, list[str]]:
     lines = run_report(
         [artifacts["run"]],
         out,
-        check=None,
-        lasa=artifacts["lasa"],
-        model=artifacts["model"],
-        demos=artifacts["demos"],
-        shape=artifacts["shape"],
-        cloud=str(artifacts["cloud"]),
+        ReportOptions(
+            check=None,
+            lasa=artifacts["lasa"],
+            model=artifacts["model"],
+            demos=artifacts["demos"],
+            shape=artifacts["shape"],
+            cloud=str(artifacts["cloud"]),
+        ),
     )
     return out, lines
 
@@ -150,7 +153,9 @@ def test_inputs_are_escaped(tmp_path: Path) -> None:
     p.write_text(json.dumps(obj))
     shape = make_shape(tmp_path / "shape.json", frame=EVIL_FRAME)
     out = tmp_path / "evil.html"
-    run_report([run], out, check=None, lasa=None, model=None, demos=None, shape=shape, cloud=None)
+    run_report(
+        [run], out, ReportOptions(check=None, lasa=None, model=None, demos=None, shape=shape, cloud=None)
+    )
     html = out.read_text(encoding="utf-8")
     for evil in (EVIL_DIR, EVIL_FRAME, EVIL_BODY, "<script>alert(3)"):
         assert evil not in html, evil
@@ -323,7 +328,7 @@ def test_cli_report_and_gate(artifacts: dict[str, Path], tmp_path: Path) -> None
     metrics = out.with_name("metrics.json")
     cfg = tmp_path / "fast.toml"
     cfg.write_text("keyframes = 0\nviewer_trials_per_mode = 1\n")  # the gate does not need pictures
-    run_report([artifacts["run"]], out, lasa=artifacts["lasa"], config=cfg)
+    run_report([artifacts["run"]], out, ReportOptions(lasa=artifacts["lasa"], config=cfg))
     base = _baseline_for(metrics, tmp_path / "baseline.json")
     args = (
         "report",
@@ -372,24 +377,24 @@ def test_cli_errors(artifacts: dict[str, Path], tmp_path: Path) -> None:
     )
     out = tmp_path / "r.html"
     with pytest.raises(ConfigError, match="must be an .html"):
-        run_report([artifacts["run"]], tmp_path / "r.pdf")
+        run_report([artifacts["run"]], tmp_path / "r.pdf", ReportOptions())
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(DataError, match="bad.json: not valid JSON"):
-        run_report([artifacts["run"]], out, model=bad)
+        run_report([artifacts["run"]], out, ReportOptions(model=bad))
     assert not out.exists()  # no partial output
     with pytest.raises(SchemaError, match="expected 'bench/N'"):
-        run_report([artifacts["run"]], out, lasa=artifacts["model"])
+        run_report([artifacts["run"]], out, ReportOptions(lasa=artifacts["model"]))
     with pytest.raises(
         ConfigError, match="--cloud needs --shape.*names none"
     ):  # no hooks: no embedded default
-        bare_report([artifacts["run"]], out, cloud=str(artifacts["cloud"]))
+        bare_report([artifacts["run"]], out, ReportOptions(cloud=str(artifacts["cloud"])))
     with pytest.raises(ConfigError, match="needs --check"):
-        run_report([artifacts["run"]], out, update=True)
+        run_report([artifacts["run"]], out, ReportOptions(update=True))
     cfg = tmp_path / "report.toml"
     cfg.write_text("viewer_trials = 3\n")
     with pytest.raises(ConfigError, match="unknown key 'viewer_trials'"):
-        run_report([artifacts["run"]], out, config=cfg)
+        run_report([artifacts["run"]], out, ReportOptions(config=cfg))
     assert not out.exists()
 
 
@@ -411,14 +416,14 @@ def test_bench_json_in_page_and_metrics(artifacts: dict[str, Path], tmp_path: Pa
     cfg = tmp_path / "fast.toml"
     cfg.write_text("keyframes = 0\n")
     out = tmp_path / "r.html"
-    run_report([artifacts["run"]], out, bench=[control, artifacts["lasa"]], config=cfg)
+    run_report([artifacts["run"]], out, ReportOptions(bench=(control, artifacts["lasa"]), config=cfg))
     m = load_json(out.with_name("metrics.json"))
     assert m["control"] == {"tick_median_us": 9.5, "mj_step_us": 12.0}
     assert m["lasa"]["shapes"] == ["Angle", "CShape"]  # a LASA JSON given with --bench counts as --lasa
     html = out.read_text(encoding="utf-8")
     assert '<section id="benchmarks">' in html and "tick_median_us" in html
     with pytest.raises(ConfigError, match="given twice"):
-        run_report([artifacts["run"]], out, bench=[control, control], config=cfg)
+        run_report([artifacts["run"]], out, ReportOptions(bench=(control, control), config=cfg))
 
 
 def test_box_geometry_fallback_agrees_with_the_simulation(tmp_path: Path) -> None:
@@ -485,7 +490,7 @@ def test_keyframes_fall_back_to_osmesa(artifacts: dict[str, Path], tmp_path: Pat
     monkeypatch.setattr(S, "render_in_subprocess", child)
     monkeypatch.setenv("MUJOCO_GL", "egl")
     out = tmp_path / "r.html"
-    run_report([artifacts["run"]], out)
+    run_report([artifacts["run"]], out, ReportOptions())
     assert calls == ["osmesa", "osmesa"]  # the dodge and the failure
     kf = load_json(out.with_name("metrics.json"))["keyframes"]
     assert [k["rendered"] for k in kf] == [True, True]
@@ -510,7 +515,7 @@ def test_report_shows_the_model_and_envelope_the_run_used(artifacts: dict[str, P
     # run.json names files that exist: those are shown, without --model / --shape
     run = _run_naming(tmp_path / "a", model=str(artifacts["model"]), shape=str(artifacts["shape"]))
     out = tmp_path / "a" / "r.html"
-    run_report([run], out, config=cfg)
+    run_report([run], out, ReportOptions(config=cfg))
     html, m = out.read_text(), load_json(out.with_name("metrics.json"))
     assert f"{artifacts['model']} (the run&#x27;s run.json): K = " in html
     assert m["seds"]["components"] == len(load_json(artifacts["model"])["priors"])
@@ -520,7 +525,7 @@ def test_report_shows_the_model_and_envelope_the_run_used(artifacts: dict[str, P
     other = "/elsewhere/site-packages/pipeline/sim/assets/default_model.json"
     run = _run_naming(tmp_path / "b", model=other)
     out = tmp_path / "b" / "r.html"
-    run_report([run], out, config=cfg)
+    run_report([run], out, ReportOptions(config=cfg))
     html, m = out.read_text(), load_json(out.with_name("metrics.json"))
     assert f"the embedded default (run.json names {other})" in html
     assert m["seds"]["components"] == len(load_json(default_model_path())["priors"])
@@ -528,7 +533,7 @@ def test_report_shows_the_model_and_envelope_the_run_used(artifacts: dict[str, P
     # a file that is not here: said so, no model panel
     run = _run_naming(tmp_path / "c", model="/nowhere/model.json")
     out = tmp_path / "c" / "r.html"
-    run_report([run], out, config=cfg)
+    run_report([run], out, ReportOptions(config=cfg))
     html = out.read_text()
     assert "No model to show (run.json names /nowhere/model.json, which is not found here)" in html
     assert "seds" not in load_json(out.with_name("metrics.json"))

@@ -16,6 +16,7 @@ from _report_util import make_cloud, make_demos, make_lasa, make_model, make_mul
 
 from pipeline.compose import report as run_report
 from pipeline.report.browser import DRAW_ON_DEMAND, find_chromium, load_page
+from pipeline.report.commands import ReportOptions
 
 pytestmark = pytest.mark.skipif(
     find_chromium() is None, reason="chromium is not installed (apt-get install chromium; .ci/run does it)"
@@ -74,12 +75,14 @@ def page(tmp_path_factory: pytest.TempPathFactory):
     run_report(
         [run],
         out,
-        check=None,
-        lasa=make_lasa(root / "lasa.json"),
-        model=make_model(root / "model.json"),
-        demos=make_demos(root / "demos.npz"),
-        shape=make_shape(root / "shape.json", frame="<svg onload=alert(4)>"),
-        cloud=str(make_cloud(root / "cloud.npy")),
+        ReportOptions(
+            check=None,
+            lasa=make_lasa(root / "lasa.json"),
+            model=make_model(root / "model.json"),
+            demos=make_demos(root / "demos.npz"),
+            shape=make_shape(root / "shape.json", frame="<svg onload=alert(4)>"),
+            cloud=str(make_cloud(root / "cloud.npy")),
+        ),
     )
     return out, load_page(out, clip_selector="#summary", script=SCRIPT)
 

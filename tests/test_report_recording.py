@@ -129,9 +129,10 @@ def test_simulate_records_the_notable_trials_and_record_adds_others(tmp_path: Pa
     from conftest import assert_clean_error, run_cli
 
     from pipeline.compose import NOTABLE_RECORDINGS, simulate
+    from pipeline.sim.commands import SimulateOptions
 
     out = tmp_path / "run"
-    lines = simulate(out, trials=6, seed=0, workers=1)
+    lines = simulate(out, SimulateOptions(trials=6, seed=0, workers=1))
     want = {f"{t.index:03d}.rrd" for t in notable_trials(RunFolder(out).trials(), NOTABLE_RECORDINGS)}
     assert {p.name for p in (out / "recordings").iterdir()} == want and len(want) == NOTABLE_RECORDINGS
     assert any(f"recorded {NOTABLE_RECORDINGS} notable trials" in ln for ln in lines)

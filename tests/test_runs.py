@@ -14,6 +14,7 @@ import pytest
 from conftest import REPO
 
 from pipeline.artifacts import load_json, save_npz, temp_target
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.errors import DataError
 from pipeline.runs import (
     RunFolder,
@@ -240,10 +241,10 @@ def _trials(run_dir: Path) -> dict[str, object]:
 
 
 def test_resume_after_a_kill_sweeps_temps_and_completes_the_run(tmp_path: Path):
-    from pipeline.sim.commands import run_simulate
+    from pipeline.sim.commands import SimulateOptions, run_simulate
 
     ref, run = tmp_path / "ref", tmp_path / "run"
-    run_simulate(ref, trials=3, seed=2, workers=1)
+    run_simulate(ref, SimulateOptions(trials=3, seed=2, workers=1))
     # what a killed campaign leaves: trial 0 done, trial 1 with its arrays but not its header
     # (killed between the renames), trial 2 killed while being written, a recording half written
     shutil.copytree(ref, run)
@@ -261,7 +262,7 @@ def test_resume_after_a_kill_sweeps_temps_and_completes_the_run(tmp_path: Path):
     assert {Path(t).parent.name for t in left} == {"trials", "recordings"}
     done_before = (run / "trials" / "000.npz").stat().st_mtime_ns
 
-    run_simulate(run, trials=3, seed=2, workers=1)
+    run_simulate(run, SimulateOptions(trials=3, seed=2, workers=1))
 
     assert _temps(run) == []
     assert (run / "notes.txt").is_file()
@@ -275,12 +276,14 @@ def test_resume_after_a_kill_sweeps_temps_and_completes_the_run(tmp_path: Path):
 
 def test_resume_sweeps_the_temps_of_a_multi_mode_folder(tmp_path: Path):
     """The folder of run folders (``--avoidance A --avoidance B``) keeps no temporary file either."""
-    from pipeline.sim.commands import run_simulate
+    from pipeline.sim.commands import SimulateOptions, run_simulate
 
     run = tmp_path / "run"
     (run / "dynamic" / "trials").mkdir(parents=True)
     (run / ".metrics.json.q1w2e3r4.tmp").write_text("{")  # root metrics.json, killed mid-write
     (run / "dynamic" / "trials" / ".000.json.a1b2c3d4.tmp").write_text("{")
-    run_simulate(run, trials=1, seed=2, workers=1, modes=["dynamic", "none"])
+    run_simulate(
+        run, SimulateOptions(trials=1, seed=2, workers=1, modes=(AvoidanceMode.DYNAMIC, AvoidanceMode.NONE))
+    )
     assert _temps(run) == []
     assert (run / "metrics.json").is_file() and (run / "none" / "trials" / "000.json").is_file()

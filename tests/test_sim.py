@@ -12,11 +12,18 @@ import pytest
 from conftest import assert_clean_error, run_cli
 
 from pipeline.artifacts import load_json, load_npz
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import from_dict
 from pipeline.errors import ConfigError, DataError
 from pipeline.seds.model import SedsModel
 from pipeline.sim.campaign import sample_trials
-from pipeline.sim.commands import default_model_path, default_shape_path, load_inputs, run_simulate
+from pipeline.sim.commands import (
+    SimulateOptions,
+    default_model_path,
+    default_shape_path,
+    load_inputs,
+    run_simulate,
+)
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import TrialContext
 from pipeline.sim.control import (
@@ -319,7 +326,9 @@ def test_config_validation():
 
 def test_short_campaign_writes_the_run_folder_and_resumes(tmp_path):
     out = tmp_path / "run"
-    lines = run_simulate(out, trials=3, seed=1, modes=["dynamic", "none"], workers=1)
+    lines = run_simulate(
+        out, SimulateOptions(trials=3, seed=1, modes=(AvoidanceMode.DYNAMIC, AvoidanceMode.NONE), workers=1)
+    )
     assert any("dynamic" in ln for ln in lines)
     top = load_json(out / "metrics.json", "metrics")
     assert set(top["modes"]) == {"dynamic", "none"}
@@ -362,12 +371,17 @@ def test_short_campaign_writes_the_run_folder_and_resumes(tmp_path):
     before = dict(np.load(f1))
     mtime0 = (out / "dynamic" / "trials" / "000.npz").stat().st_mtime_ns
     f1.unlink()
-    run_simulate(out, trials=3, seed=1, modes=["dynamic", "none"], workers=1)
+    run_simulate(
+        out, SimulateOptions(trials=3, seed=1, modes=(AvoidanceMode.DYNAMIC, AvoidanceMode.NONE), workers=1)
+    )
     assert (out / "dynamic" / "trials" / "000.npz").stat().st_mtime_ns == mtime0
     after = dict(np.load(f1))
     assert all(np.array_equal(before[k], after[k]) for k in before)
     with pytest.raises(DataError, match="another"):
-        run_simulate(out, trials=3, seed=2, modes=["dynamic", "none"], workers=1)
+        run_simulate(
+            out,
+            SimulateOptions(trials=3, seed=2, modes=(AvoidanceMode.DYNAMIC, AvoidanceMode.NONE), workers=1),
+        )
 
 
 # ----------------------------------------------------------------------------- bad input (CLI)
@@ -498,9 +512,9 @@ def test_simulate_says_when_it_compiles_the_kernels(tmp_path, monkeypatch):
     assert C.kernels_cached() in (True, False)  # numba's cache index is readable here
     notes: list[str] = []
     monkeypatch.setattr(C, "kernels_cached", lambda: False)
-    C.simulate(tmp_path / "a", trials=1, workers=1, notify=notes.append)
+    C.simulate(tmp_path / "a", C.SimulateOptions(trials=1, workers=1), notify=notes.append)
     assert notes == [C.COMPILING] and "numba" in notes[0]
     monkeypatch.setattr(C, "kernels_cached", lambda: True)
     notes.clear()
-    C.simulate(tmp_path / "b", trials=1, workers=1, notify=notes.append)
+    C.simulate(tmp_path / "b", C.SimulateOptions(trials=1, workers=1), notify=notes.append)
     assert notes == []

@@ -11,7 +11,8 @@ Times, in one process, against the straightforward per-point reference of Algori
   vectorised numpy path, and of the reference (on a subset, per point);
 - the largest difference between the fused kernel and the numpy path over the batch.
 
-Goal (issue 5): <= 10 µs per single-point call and >= 2M points/s batched.
+Goal (set when the fused kernels replaced the numpy path, commit bf8fb6a): <= 10 µs per
+single-point call and >= 2M points/s batched.
 """
 
 from __future__ import annotations

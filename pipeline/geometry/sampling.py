@@ -9,6 +9,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from pipeline import bags
+from pipeline.bags import BagMessage
+
 #: Faces by (axis, sign); "visible" = every face but the bottom one (resting on the table).
 ALL_FACES = tuple((ax, sg) for ax in range(3) for sg in (-1, 1))
 VISIBLE_FACES = tuple(f for f in ALL_FACES if f != (2, -1))
@@ -136,8 +139,6 @@ PC2 = "sensor_msgs/msg/PointCloud2"
 POSE = "geometry_msgs/msg/PoseStamped"
 #: ``[(log time ns, points (N, 3) [m])]``: the scans of a bag, in order.
 Scans = list[tuple[int, np.ndarray]]
-#: ``(scan index, message type, log time ns, message)`` in write order.
-_Message = tuple[int, str, int, Any]
 
 
 def write_cloud_bag(
@@ -162,14 +163,15 @@ def write_cloud_bag(
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     topics = [(name, typ) for name, typ in ((topic, PC2), (pose_topic, POSE)) if name]
 
-    def messages() -> Iterator[_Message]:
+    def messages() -> Iterator[BagMessage]:
         for seq, (t_ns, pts) in enumerate(clouds):
-            yield seq, PC2, t_ns, pointcloud2_message(ts, pts, stamp_ns=t_ns, ros1=ros1, **layout)
+            yield BagMessage(0, t_ns, pointcloud2_message(ts, pts, stamp_ns=t_ns, ros1=ros1, **layout), seq)
             if pose_topic:
-                yield seq, POSE, t_ns, _pose_message(ts, "world", ros1)
+                yield BagMessage(1, t_ns, _pose_message(ts, "world", ros1), seq)
 
-    write = _write_ros1 if ros1 else _write_mcap
-    return write(Path(path), ts, topics, messages())
+    if ros1:
+        return bags.write_ros1_bag(path, ts, topics, messages())
+    return bags.write_mcap_ros2(path, ts, topics, messages())
 
 
 def write_ros1_bag(path: str | Path, clouds: Scans, **options: Any) -> Path:
@@ -180,36 +182,6 @@ def write_ros1_bag(path: str | Path, clouds: Scans, **options: Any) -> Path:
 def write_mcap(path: str | Path, clouds: Scans, **options: Any) -> Path:
     """:func:`write_cloud_bag` to a ROS 2 ``.mcap`` (``topic``, ``pose_topic`` and layout keywords)."""
     return write_cloud_bag(path, clouds, "mcap", **options)
-
-
-def _write_ros1(p: Path, ts: Any, topics: list[tuple[str, str]], messages: Iterator[_Message]) -> Path:
-    from rosbags.rosbag1 import Writer
-
-    if p.exists():
-        p.unlink()
-    with Writer(p) as w:
-        conns = {typ: w.add_connection(name, typ, typestore=ts) for name, typ in topics}
-        for _seq, typ, t_ns, msg in messages:
-            w.write(conns[typ], t_ns, ts.serialize_ros1(msg, typ))
-    return p
-
-
-def _write_mcap(p: Path, ts: Any, topics: list[tuple[str, str]], messages: Iterator[_Message]) -> Path:
-    from mcap.writer import Writer
-
-    with open(p, "wb") as fh:
-        w = Writer(fh)
-        w.start(profile="ros2", library="dodge-pipeline")
-        chans = {}
-        for name, typ in topics:
-            schema = ts.generate_msgdef(typ, ros_version=2)[0].encode()
-            sid = w.register_schema(name=typ, encoding="ros2msg", data=schema)
-            chans[typ] = w.register_channel(topic=name, message_encoding="cdr", schema_id=sid)
-        for seq, typ, t_ns, msg in messages:
-            data = bytes(ts.serialize_cdr(msg, typ))
-            w.add_message(chans[typ], log_time=t_ns, publish_time=t_ns, sequence=seq, data=data)
-        w.finish()
-    return p
 
 
 def write_ply(path: str | Path, points: npt.ArrayLike, text: bool = False, byte_order: str = "<") -> Path:

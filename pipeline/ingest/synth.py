@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.bags import BagMessage, write_ros1_bag
+
 #: The KUKA arm's default target in the robot base frame [m] (sim contract).
 DEFAULT_TARGET: tuple[float, float, float] = (0.55, 0.0, 0.18)
 
@@ -300,6 +302,7 @@ POINT = "geometry_msgs/msg/PointStamped"
 TRANSFORM = "geometry_msgs/msg/TransformStamped"
 TF = "tf2_msgs/msg/TFMessage"
 ODOM = "nav_msgs/msg/Odometry"
+STRING = "std_msgs/msg/String"
 
 
 def typestore(ros1: bool) -> Any:
@@ -388,33 +391,20 @@ def _annotations(topics: list[Topic]) -> list[tuple[int, str]]:
 def write_ros1(
     path: str | Path, topics: list[Topic], compression: str | None = None, annotate: bool = True
 ) -> None:
-    """ROS 1 bag via ``rosbags.rosbag1.Writer``; ``compression`` None, ``"bz2"`` or ``"lz4"``."""
-    from rosbags.rosbag1 import Writer
-
+    """ROS 1 bag (:func:`pipeline.bags.write_ros1_bag`), messages in log-time order;
+    ``compression`` None, ``"bz2"`` or ``"lz4"``."""
     ts = typestore(ros1=True)
-    writer = Writer(Path(path))
-    if compression:
-        writer.set_compression(Writer.CompressionFormat[compression.upper()])
-    with writer as w:
-        items = []
-        for tp in topics:
-            conn = w.add_connection(tp.name, tp.msgtype, typestore=ts)
-            for i, (s, p) in enumerate(zip(tp.stamps, tp.positions, strict=True)):
-                msg = ros_message(ts, tp.msgtype, s, p, child=tp.child_of(i), seq=i)
-                items.append((tp.log_of(i), conn, ts.serialize_ros1(msg, tp.msgtype)))
-        if annotate:
-            conn = w.add_connection("/annotations", "std_msgs/msg/String", typestore=ts)
-            for s, text in _annotations(topics):
-                items.append(
-                    (
-                        s,
-                        conn,
-                        ts.serialize_ros1(ts.types["std_msgs/msg/String"](data=text), "std_msgs/msg/String"),
-                    )
-                )
-        items.sort(key=lambda it: it[0])
-        for log, conn, raw in items:
-            w.write(conn, log, raw)
+    items = [
+        BagMessage(k, tp.log_of(i), ros_message(ts, tp.msgtype, s, p, child=tp.child_of(i), seq=i))
+        for k, tp in enumerate(topics)
+        for i, (s, p) in enumerate(zip(tp.stamps, tp.positions, strict=True))
+    ]
+    names = [(tp.name, tp.msgtype) for tp in topics]
+    if annotate:
+        names.append(("/annotations", STRING))
+        items += [BagMessage(len(topics), s, ts.types[STRING](data=text)) for s, text in _annotations(topics)]
+    items.sort(key=lambda m: m.log_ns)
+    write_ros1_bag(path, ts, names, items, compression=compression)
 
 
 def write_ros2(path: str | Path, topics: list[Topic], storage: str = "mcap", annotate: bool = True) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,9 +35,32 @@ from pipeline.report.metrics import (
     update_baseline,
 )
 
-__all__ = ["build_report", "run_report"]
+__all__ = ["ReportOptions", "build_report", "run_report"]
 
 Progress = Callable[[int, int, str], None]
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    """What ``pipeline report`` is asked to do besides the run folders and the page: built once by
+    the command line, passed through :func:`pipeline.compose.report` to :func:`run_report` (and
+    its inputs to :func:`~pipeline.report.inputs.read_inputs`).
+
+    ``check``: the baseline to gate against (``update``: rewrite its expected values instead);
+    ``lasa``: a LASA benchmark JSON; ``model`` / ``demos``: the SEDS model to plot (None: the
+    runs') and its demos; ``shape`` / ``cloud``: the envelope to plot (None: the runs') and its
+    point cloud; ``config``: the report config TOML; ``bench``: other ``bench/1`` JSONs.
+    """
+
+    check: Path | None = None
+    lasa: Path | None = None
+    model: Path | None = None
+    demos: Path | None = None
+    shape: Path | None = None
+    cloud: str | None = None
+    config: Path | None = None
+    bench: tuple[Path, ...] = ()
+    update: bool = False
 
 
 def _metrics_head(inputs: ReportInputs, modes: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -122,41 +146,25 @@ def build_report(
 def run_report(
     runs: list[Path],
     out: Path,
+    options: ReportOptions,
     *,
-    check: Path | None = None,
-    lasa: Path | None = None,
-    model: Path | None = None,
-    demos: Path | None = None,
-    shape: Path | None = None,
-    cloud: str | None = None,
-    config: Path | None = None,
-    bench: list[Path] | None = None,
-    update: bool = False,
     progress: Progress | None = None,
     hooks: SimHooks | None = None,
 ) -> list[str]:
-    """Write ``out`` (HTML) and ``metrics.json`` beside it; gate against ``check``; return lines.
+    """Write ``out`` (HTML) and ``metrics.json`` beside it; gate against ``options.check``; return
+    the lines to print.
 
     ``hooks``: the simulation's scene builder and envelope mapping (``pipeline report`` gives
     them; without, keyframes are left out and the envelope is placed by the report's own rules).
     """
     out = Path(out)
+    check, update = options.check, options.update
     if out.suffix.lower() not in (".html", ".htm"):
         raise ConfigError(f"{out}: the report must be an .html file")
     if update and check is None:
         raise ConfigError("--update-baseline needs --check BASELINE (the file to update)")
-    cfg = load_config(ReportConfig, config)
-    inputs = read_inputs(
-        [Path(r) for r in runs],
-        cfg=cfg,
-        lasa=lasa,
-        model=model,
-        demos=demos,
-        shape=shape,
-        cloud=cloud,
-        bench=bench,
-        hooks=hooks,
-    )
+    cfg = load_config(ReportConfig, options.config)
+    inputs = read_inputs([Path(r) for r in runs], options, cfg=cfg, hooks=hooks)
     page, metrics, gate = build_report(inputs, gate_path=check, do_gate=not update, progress=progress)
     data = page.encode("utf-8")
     metrics["page"]["bytes"] = len(data)

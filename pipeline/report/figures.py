@@ -19,19 +19,23 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.geometry.superquadric import Superquadric
 from pipeline.seds.model import SedsModel
 from pipeline.so3 import quat_angular_speed, quat_to_matrix
 
 Figure = dict[str, Any]
 
-COLORS = {
-    "dynamic": "#1f77b4",
-    "quasi-static": "#ff7f0e",
-    "none": "#7f7f7f",
-    "cbf": "#2ca02c",
+#: Each avoidance mode's colour in every figure.
+COLORS: dict[AvoidanceMode, str] = {
+    AvoidanceMode.DYNAMIC: "#1f77b4",
+    AvoidanceMode.QUASI_STATIC: "#ff7f0e",
+    AvoidanceMode.NONE: "#7f7f7f",
+    AvoidanceMode.CBF: "#2ca02c",
 }
+#: The colours of runs whose label is no mode's (e.g. an ablation's variant), by position.
 _PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17becf")
+_MODES = {m.label: m for m in AvoidanceMode}
 
 
 def label(s: Any) -> str:
@@ -39,8 +43,11 @@ def label(s: Any) -> str:
     return html.escape(str(s), quote=True)
 
 
-def mode_color(mode: str, i: int = 0) -> str:
-    return COLORS.get(mode, _PALETTE[i % len(_PALETTE)])
+def mode_color(mode: AvoidanceMode | str, i: int = 0) -> str:
+    """The colour of ``mode`` (an :class:`AvoidanceMode`, or the label a run folder records); a
+    label that is no mode's gets the ``i``-th colour of a palette."""
+    m = mode if isinstance(mode, AvoidanceMode) else _MODES.get(mode)
+    return COLORS[m] if m is not None else _PALETTE[i % len(_PALETTE)]
 
 
 def arr(a: npt.ArrayLike) -> dict[str, str]:

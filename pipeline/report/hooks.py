@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["EnvelopeMapper", "MappedEnvelope", "SceneBuilder", "SceneLike", "SimHooks"]
+__all__ = ["EnvelopeMapper", "MappedEnvelope", "SceneBuilder", "SceneLike", "SceneResolver", "SimHooks"]
 
 
 class SceneLike(Protocol):
@@ -79,6 +79,14 @@ class EnvelopeMapper(Protocol):
     ) -> MappedEnvelope | None: ...
 
 
+class SceneResolver(Protocol):
+    """The ``scene`` section the simulation would write into the ``run.json`` ``run_info`` (plain
+    data; ``where``: its path, for messages), for run folders written before the section existed;
+    None when the simulation cannot read that header's config."""
+
+    def __call__(self, run_info: Mapping[str, Any], where: str) -> Mapping[str, Any] | None: ...
+
+
 @dataclass(frozen=True)
 class SimHooks:
     """The simulation's scene builder and envelope mapping, and the command line of a child
@@ -86,9 +94,12 @@ class SimHooks:
     --width W --height H`` writes ``DIR/NN.png`` and ``DIR/frames.json``), for the OSMesa retry.
 
     ``default_inputs``: the files a run uses when it is given none (``"model"``: the embedded SEDS
-    model, ``"shape"``: the embedded box envelope), so that the report can show them."""
+    model, ``"shape"``: the embedded box envelope), so that the report can show them.
+    ``resolve_scene``: the scene of a ``run.json`` without a ``scene`` section
+    (:mod:`pipeline.report.scene`)."""
 
     build_scene: SceneBuilder
     map_envelope: EnvelopeMapper
     keyframes_command: tuple[str, ...] = ()
     default_inputs: Mapping[str, str] = field(default_factory=dict)
+    resolve_scene: SceneResolver | None = None

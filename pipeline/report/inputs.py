@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from pipeline.report.config import ReportConfig
 from pipeline.report.hooks import SimHooks
 from pipeline.report.metrics import ModeRun, discover_runs
 from pipeline.seds.model import SedsModel
+
+if TYPE_CHECKING:  # defined with the stage's entry point, which imports this module
+    from pipeline.report.commands import ReportOptions
 
 __all__ = ["ReportInputs", "bench_metrics", "envelope_metrics", "lasa_metrics", "read_inputs", "seds_metrics"]
 
@@ -253,18 +256,17 @@ def run_input(runs: list[ModeRun], key: str, hooks: SimHooks | None) -> tuple[Pa
 
 
 def read_inputs(
-    runs: list[Path],
-    *,
-    cfg: ReportConfig,
-    lasa: Path | None = None,
-    model: Path | None = None,
-    demos: Path | None = None,
-    shape: Path | None = None,
-    cloud: str | None = None,
-    bench: list[Path] | None = None,
-    hooks: SimHooks | None = None,
+    runs: list[Path], options: ReportOptions, *, cfg: ReportConfig, hooks: SimHooks | None = None
 ) -> ReportInputs:
-    """Read and check every input of a report (run folders first)."""
+    """Read and check every input of a report (run folders first, then the files ``options`` name)."""
+    lasa, model, demos, shape, cloud = (
+        options.lasa,
+        options.model,
+        options.demos,
+        options.shape,
+        options.cloud,
+    )
+    bench = list(options.bench)
     mode_runs = discover_runs(runs)
     lasa_obj = _load_lasa(lasa) if lasa else None
     model_from = "--model"
@@ -295,9 +297,9 @@ def read_inputs(
         [("lasa", lasa_metrics(lasa_obj), True)] if lasa_obj else []
     )
     sources = [str(r.path) for r in mode_runs] + ([str(lasa)] if lasa_obj else [])
-    lasa, lasa_obj, bench_figs, more = _read_benches(list(bench or []), lasa, lasa_obj)
+    lasa, lasa_obj, bench_figs, more = _read_benches(bench, lasa, lasa_obj)
     extra += more
-    sources += [str(Path(bp)) for bp in bench or []]
+    sources += [str(Path(bp)) for bp in bench]
     sources += [str(model)] if model_obj else []
     sources += [str(shape)] if shape_sq is not None and shape_obj is not None else []
     sources += [str(demos)] if demos else []

@@ -6,8 +6,9 @@ child process with ``MUJOCO_GL=osmesa`` (:func:`render_in_subprocess`, which run
 
 The scene is rebuilt with the simulation's own builder, given by the caller
 (:class:`~pipeline.report.hooks.SimHooks`), then each keyframe sets the recorded joint angles
-``q`` and the true box pose and renders. The robot is the default one unless the run's
-``run.json`` names another MJCF file that exists.
+``q`` and the true box pose and renders. Box size and robot are those of the run's scene
+(``run.json``'s ``scene``, :mod:`pipeline.report.scene`): the default arm unless it names a
+built-in arm or an MJCF file that exists.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ import numpy as np
 
 from pipeline.artifacts import save_json
 from pipeline.errors import PipelineError
-from pipeline.report.hooks import SceneBuilder
+from pipeline.report.hooks import SceneBuilder, SimHooks
+from pipeline.report.scene import RunScene, run_scene
 from pipeline.runs import RunFolder, load_trial_arrays
 
 
@@ -56,7 +58,7 @@ class KeyframeRenderer:
 
     def __init__(
         self,
-        run_info: Mapping[str, Any],
+        scene: RunScene | None,
         width: int = 320,
         height: int = 240,
         *,
@@ -67,16 +69,9 @@ class KeyframeRenderer:
         _gl_backend()
         import mujoco
 
-        cfg = run_info.get("config", {}) if isinstance(run_info.get("config"), Mapping) else {}
-        box_cfg = cfg.get("box", {}) if isinstance(cfg.get("box"), Mapping) else {}
         kwargs: dict[str, Any] = {}
-        size = box_cfg.get("size")
-        if isinstance(size, Sequence) and len(size) == 3:
-            kwargs["box_size"] = tuple(float(v) for v in size)
-        robot = cfg.get("robot", {}) if isinstance(cfg.get("robot"), Mapping) else {}
-        path = robot.get("mjcf") or robot.get("path")
-        if isinstance(path, str) and Path(path).is_file():
-            kwargs["robot_path"] = path
+        if scene is not None:  # else the default box and robot
+            kwargs = {"box_size": scene.box_size, **scene.robot_args()}
         try:
             self.scene = build_scene(**kwargs)
         except Exception as e:
@@ -129,7 +124,7 @@ class KeyframeRenderer:
 
 def render_keyframes(
     arrays: Mapping[str, np.ndarray],
-    run_info: Mapping[str, Any],
+    scene: RunScene | None,
     *,
     build_scene: SceneBuilder | None,
     n: int = 4,
@@ -137,7 +132,7 @@ def render_keyframes(
     height: int = 240,
 ) -> list[tuple[float, bytes]]:
     """PNG images ``[(t, png), ...]`` of ``n`` keyframes; :class:`KeyframeUnavailable` when impossible."""
-    r = KeyframeRenderer(run_info, width, height, build_scene=build_scene)
+    r = KeyframeRenderer(scene, width, height, build_scene=build_scene)
     try:
         return r.render(arrays, n)
     finally:
@@ -148,7 +143,7 @@ def write_keyframes(
     npz_path: str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
     *,
-    build_scene: SceneBuilder | None,
+    hooks: SimHooks | None,
     n: int = 4,
     width: int = 320,
     height: int = 240,
@@ -156,13 +151,15 @@ def write_keyframes(
     """Render ``n`` keyframes of the trial ``RUN_DIR/trials/NNN.npz`` to ``out_dir/NN.png`` and
     list them in ``out_dir/frames.json`` (``{"frames": [{"t": s, "file": "NN.png"}, ...]}``).
 
-    The run's ``run.json`` is read beside ``trials/``. Returns the PNG paths.
+    The run's ``run.json`` is read beside ``trials/`` for its scene; ``hooks``: the simulation's
+    scene builder (and the scene of an older ``run.json``). Returns the PNG paths.
     """
     npz = Path(npz_path)
+    folder = RunFolder.of_trial(npz)
     frames = render_keyframes(
         load_trial_arrays(npz),
-        RunFolder.of_trial(npz).read_header(),
-        build_scene=build_scene,
+        run_scene(folder.read_header(), str(folder.run_json), hooks),
+        build_scene=hooks.build_scene if hooks is not None else None,
         n=n,
         width=width,
         height=height,

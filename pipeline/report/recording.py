@@ -33,6 +33,7 @@ from pipeline.errors import DataError, PipelineError
 from pipeline.report.figures import box_speeds, envelope_surface
 from pipeline.report.hooks import SceneBuilder, SimHooks
 from pipeline.report.obstacle import box_geometry
+from pipeline.report.scene import scene_mapper
 from pipeline.robots import BUILTIN_ROBOTS, builtin_robot
 from pipeline.runs import RunFolder, TrialSummary, load_trial_arrays, notable_trials
 
@@ -126,8 +127,8 @@ def record_trial(
     folder = RunFolder.of_trial(npz_path)
     if run_info is None:
         run_info = folder.read_header()
-    mapper = hooks.map_envelope if hooks is not None else None
-    geo = box_geometry(run_info, where=str(folder.run_json), mapper=mapper)
+    where = str(folder.run_json)
+    geo = box_geometry(run_info, where=where, mapper=scene_mapper(run_info, where, hooks))
     t = arrays["t"] - arrays["t"][0]
     idx = info.get("index", npz_path.stem)
     rec = rr.RecordingStream("dodge_pipeline", recording_id=f"trial-{idx}-{info.get('avoidance', '')}")

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.report import figures as F
 from pipeline.report import html as H
 from pipeline.report.config import ReportConfig
@@ -22,6 +23,7 @@ from pipeline.report.inputs import ReportInputs
 from pipeline.report.keyframes import KeyframeRenderer, KeyframeUnavailable, data_uri, render_in_subprocess
 from pipeline.report.metrics import GateResult, ModeRun, trial_rows
 from pipeline.report.obstacle import BoxGeometry, box_geometry, describe
+from pipeline.report.scene import run_scene, scene_mapper
 from pipeline.runs import TrialSummary, notable_trials
 
 Progress = Callable[[int, int, str], None]
@@ -38,7 +40,7 @@ def viewer_trials(run: ModeRun, n: int) -> list[TrialSummary]:
 
 def keyframe_trials(runs: list[ModeRun]) -> list[tuple[str, ModeRun, TrialSummary]]:
     """A dodge (of the first mode that has one, preferring ``dynamic``) and a failure."""
-    order = sorted(runs, key=lambda r: (r.mode != "dynamic", runs.index(r)))
+    order = sorted(runs, key=lambda r: (r.mode != AvoidanceMode.DYNAMIC.label, runs.index(r)))
     out: list[tuple[str, ModeRun, TrialSummary]] = []
     dodge = next(
         ((r, t) for r in order for t in sorted(r.trials, key=lambda t: t.min_clearance) if t.success), None
@@ -270,14 +272,14 @@ def trial_viewer(inputs: ReportInputs, progress: Progress | None = None) -> View
     """The trials offered in the viewer (:func:`viewer_trials` of each mode), drawn."""
     cfg = inputs.cfg
     todo = [(r, t) for r in inputs.runs for t in viewer_trials(r, cfg.viewer_trials_per_mode)]
-    mapper = inputs.hooks.map_envelope if inputs.hooks is not None else None
     geos: dict[str, BoxGeometry] = {}
     viewer = Viewer()
     for i, (r, t) in enumerate(todo):
         if progress:
             progress(i, len(todo), "report: trials")
+        where = str(r.path / "run.json")
         geo = geos.get(r.label) or box_geometry(
-            r.run_info, inputs.shape_obj, where=str(r.path / "run.json"), mapper=mapper
+            r.run_info, inputs.shape_obj, where=where, mapper=scene_mapper(r.run_info, where, inputs.hooks)
         )
         geos[r.label] = geo
         key = f"{len(viewer.entries)}"
@@ -468,12 +470,13 @@ class _Frames:
 
     def render(self, r: ModeRun, t: TrialSummary) -> list[tuple[float, bytes]]:
         cfg = self.cfg
-        key = json.dumps({k: r.config.get(k) for k in ("box", "robot")}, sort_keys=True, default=str)
+        scene = run_scene(r.run_info, str(r.path / "run.json"), self.hooks)
+        key = json.dumps([scene.box_size, scene.robot_args()] if scene else None)
         if key not in self.gl_failed:
             try:
                 if key not in self.renderers:
                     self.renderers[key] = KeyframeRenderer(
-                        r.run_info,
+                        scene,
                         cfg.keyframe_width,
                         cfg.keyframe_height,
                         build_scene=self.hooks.build_scene if self.hooks else None,

@@ -22,16 +22,19 @@ from pipeline.errors import ConfigError, DataError
 from pipeline.sim.campaign import TASKS, iter_specs, run_campaign
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import resolve_robot
+from pipeline.sim.envelope import BoxEnvelope
 from pipeline.sim.reach import demo_starts, reachable_starts
 from pipeline.sim.trial import TrialContext, TrialResult, prepare
 
 __all__ = [
     "COMPILING",
+    "SimulateOptions",
     "SimulateResult",
     "default_model_path",
     "default_shape_path",
     "kernels_cached",
     "load_inputs",
+    "run_scene",
     "run_simulate",
     "simulate",
     "warmup",
@@ -97,6 +100,53 @@ def load_inputs(
     return ctx
 
 
+#: Who resolved a run's scene (``run.json``'s ``scene.resolved_by``; the report shows it).
+SCENE_BY = "pipeline.sim"
+
+
+def run_scene(
+    config: DodgeConfig,
+    envelope: BoxEnvelope,
+    *,
+    modes: tuple[AvoidanceMode, ...],
+    robot_name: str | None,
+    robot_path: str | None,
+) -> dict[str, Any]:
+    """The run's resolved scene, as ``run.json`` records it (``scene``, docs/architecture.md): what
+    the controller evaluates, so that the report draws it without reading the config.
+
+    ``box``: ``size`` [m] full dimensions; ``envelope``: the box's Γ in the box's body frame
+    (:func:`pipeline.sim.envelope.box_envelope`: ``half_axes`` [m], ``powers``, ``offset`` [m] its
+    reference point, ``quat`` its orientation w x y z, ``reference`` ``base`` | ``centre``, ``eta``
+    the safety factor per axis); ``table``: its Γ (``enabled``, ``half_axes`` [m], ``powers``,
+    ``eta``, ``position`` [m] its reference point in the world, on the table top raised by the
+    clearance); ``modes``: the campaign's avoidance modes (labels); ``robot``: ``builtin`` (the
+    built-in arm's name, or None) and ``mjcf`` (the MJCF file, or None); ``resolved_by``.
+    """
+    av = config.avoidance
+    return {
+        "box": {"size": [float(v) for v in config.box.size]},
+        "envelope": {
+            "half_axes": list(envelope.half_axes),
+            "powers": [int(p) for p in envelope.powers],
+            "offset": list(envelope.offset),
+            "quat": list(envelope.quat),
+            "reference": envelope.reference,
+            "eta": [float(v) for v in av.eta],
+        },
+        "table": {
+            "enabled": bool(av.table),
+            "half_axes": [float(v) for v in av.table_half_axes],
+            "powers": [int(p) for p in av.table_powers],
+            "eta": float(av.table_eta),
+            "position": [0.0, 0.0, float(av.table_clearance)],
+        },
+        "modes": [m.label for m in modes],
+        "robot": {"builtin": robot_name if robot_path is None else None, "mjcf": robot_path},
+        "resolved_by": SCENE_BY,
+    }
+
+
 def _fmt_ci(m: dict[str, Any]) -> str:
     lo, hi = m["success_ci95"]
     return f"{m['successes']}/{m['trials']} ({100 * m['success_rate']:.1f} %, 95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
@@ -114,6 +164,47 @@ def _reach_line(m: dict[str, Any]) -> str:
 
 #: Called with the trial's ``.npz`` path and its result as each trial of a campaign is written.
 OnTrial = Callable[[Path, TrialResult], None]
+
+
+@dataclass(frozen=True)
+class SimulateOptions:
+    """What ``pipeline simulate`` is asked to do: built once by the command line
+    (:mod:`pipeline.cli`), passed through :func:`pipeline.compose.simulate` to :func:`simulate`.
+
+    ``config``, ``model``, ``shape``: the dodge config TOML, the ``seds/1`` model and the
+    ``envelope/1`` box envelope (None: the config's defaults, the embedded model and envelope);
+    ``trials`` per mode, sampled from ``seed`` (trial i is the same in every mode); ``modes``: one
+    campaign each, in order (duplicates dropped); ``preset``: a scenario preset of the config
+    (None: the paper's scenario); ``oracle``: the controller gets the true box state; ``robot``:
+    None (the LWR 4+), a built-in name or an MJCF file (:func:`load_inputs`); ``workers``: local
+    worker processes (None: every CPU); ``backend``: ``local`` or ``ray`` (at ``address``);
+    ``task``: ``hold`` (the paper's experiment) or ``reach`` (:mod:`pipeline.sim.reach`).
+    """
+
+    config: Path | None = None
+    model: Path | None = None
+    shape: Path | None = None
+    trials: int = 20
+    seed: int = 0
+    modes: tuple[AvoidanceMode, ...] = (AvoidanceMode.DYNAMIC,)
+    preset: str | None = None
+    oracle: bool = False
+    robot: str | None = None
+    workers: int | None = None
+    backend: str = "local"
+    address: str | None = None
+    task: str = "hold"
+
+    def check(self) -> None:
+        """:class:`~pipeline.errors.ConfigError` for a value no campaign can run with."""
+        if not self.modes:
+            raise ConfigError("give at least one --avoidance mode")
+        if self.trials < 1:
+            raise ConfigError(f"--trials must be >= 1, got {self.trials}")
+        if self.workers is not None and self.workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {self.workers}")
+        if self.task not in TASKS:
+            raise ConfigError(f"--task must be one of {', '.join(TASKS)}, got {self.task!r}")
 
 
 @dataclass
@@ -141,50 +232,34 @@ class SimulateResult:
         return [*out, *self.warnings, f"run folder: {self.out}"]
 
 
-def _check_args(modes: list[str], trials: int, workers: int | None) -> None:
-    for m in modes:
-        AvoidanceMode.parse(m)  # refuses an unknown mode, listing the valid ones
-    if trials < 1:
-        raise ConfigError(f"--trials must be >= 1, got {trials}")
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-
-
 def simulate(
     out: str | os.PathLike[str],
+    options: SimulateOptions,
     *,
-    config: str | os.PathLike[str] | None = None,
-    model: str | os.PathLike[str] | None = None,
-    shape: str | os.PathLike[str] | None = None,
-    trials: int = 20,
-    seed: int = 0,
-    modes: list[str] | None = None,
-    preset: str | None = None,
-    oracle: bool = False,
-    robot: str | os.PathLike[str] | None = None,
-    workers: int | None = None,
-    backend: str = "local",
-    address: str | None = None,
     on_trial: OnTrial | None = None,
     progress: Callable[[int, int, str], None] | None = None,
     notify: Callable[[str], None] | None = None,
-    task: str = "hold",
 ) -> SimulateResult:
-    """Run ``trials`` sampled dodge trials for each mode in ``modes`` into ``out``.
+    """Run ``options.trials`` sampled dodge trials for each of ``options.modes`` into ``out``.
 
-    One mode: ``out`` is its run folder. Several: ``out/<mode>/`` each, and ``out/metrics.json``
-    gathers them (``{"modes": {mode: metrics}}``). ``on_trial`` is called as each trial is
-    written (``pipeline simulate`` records it there). ``task``: ``"hold"`` (the paper's
-    experiment) or ``"reach"`` (:mod:`pipeline.sim.reach`).
+    One mode: ``out`` is its run folder. Several: ``out/<mode>/`` each (the mode's label), and
+    ``out/metrics.json`` gathers them (``{"modes": {mode: metrics}}``). ``on_trial`` is called as
+    each trial is written (``pipeline simulate`` records it there); ``progress`` as trials finish;
+    ``notify`` with a line before the kernels compile.
     """
-    modes = list(dict.fromkeys(modes or ["dynamic"]))
-    _check_args(modes, trials, workers)
+    o = options
+    o.check()
+    modes = tuple(dict.fromkeys(o.modes))
     if notify is not None and kernels_cached() is False:
         notify(COMPILING)
-    if task not in TASKS:
-        raise ConfigError(f"--task must be one of {', '.join(TASKS)}, got {task!r}")
     ctx = load_inputs(
-        config=config, model=model, shape=shape, robot=robot, oracle=oracle, preset=preset, task=task
+        config=o.config,
+        model=o.model,
+        shape=o.shape,
+        robot=o.robot,
+        oracle=o.oracle,
+        preset=o.preset,
+        task=o.task,
     )
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():
@@ -194,29 +269,37 @@ def simulate(
         len(modes) > 1
     ):  # the folder of run folders: a killed writer of its metrics.json (each mode's own: RunFolder.open)
         remove_stale_temps(out_dir)
-    starts = _reach_starts(ctx, result.warnings) if task == "reach" else None
-    specs = iter_specs(ctx.config, trials, seed, modes, preset, task=task, model=ctx.model, starts=starts)
-    for mode in modes:
-        rd = out_dir / mode if len(modes) > 1 else out_dir
-        result.run_dirs[mode] = rd
-        result.metrics[mode] = run_campaign(
+    starts = _reach_starts(ctx, result.warnings) if o.task == "reach" else None
+    # TrialSpec.avoidance is still a label (sim/campaign.py): labels cross into the campaign here
+    labels = [m.label for m in modes]
+    scene = run_scene(
+        ctx.config, ctx.envelope, modes=modes, robot_name=ctx.robot_name, robot_path=ctx.robot_path
+    )
+    run_info = {"preset": o.preset or "paper", "oracle": ctx.config.sensing.oracle, "task": o.task}
+    specs = iter_specs(
+        ctx.config, o.trials, o.seed, labels, o.preset, task=o.task, model=ctx.model, starts=starts
+    )
+    for label in labels:
+        rd = out_dir / label if len(modes) > 1 else out_dir
+        result.run_dirs[label] = rd
+        result.metrics[label] = run_campaign(
             rd,
-            specs[mode],
+            specs[label],
             ctx,
-            workers=workers,
-            backend=backend,
+            workers=o.workers,
+            backend=o.backend,
             progress=progress,
-            address=address,
+            address=o.address,
             on_trial=on_trial,
-            run_info={"preset": preset or "paper", "oracle": ctx.config.sensing.oracle, "task": task},
+            run_info={**run_info, "scene": scene},  # the scene: run.json's (RunHeader)
         )
     if len(modes) > 1:
-        first = result.metrics[modes[0]]
+        first = result.metrics[labels[0]]
         save_json(
             out_dir / "metrics.json",
             make_header(
                 "metrics",
-                params={"seed": seed, "preset": preset or "paper", "task": task},
+                params={"seed": o.seed, "preset": o.preset or "paper", "task": o.task},
                 modes=result.metrics,
                 trials=first["trials"],
                 successes=first["successes"],
@@ -261,7 +344,7 @@ def warmup() -> list[str]:
     ctx = load_inputs()
     spec = sample_trials(ctx.config, 1, 0)[0]
     for mode in AvoidanceMode:
-        run_trial(spec.with_mode(mode.label), ctx)
+        run_trial(spec.with_mode(mode.label), ctx)  # a label: TrialSpec.avoidance (sim/campaign.py)
     dt = time.perf_counter() - t0
     if cold is False:
         return [f"compiled the simulation's numba kernels in {dt:.1f} s (cached for later runs)"]
@@ -288,6 +371,6 @@ def _reach_starts(ctx: TrialContext, warnings: list[str]) -> Any:
     return S[ok]
 
 
-def run_simulate(out: str | os.PathLike[str], **kwargs: Any) -> list[str]:
-    """:func:`simulate` (same arguments); return the lines to print."""
-    return simulate(out, **kwargs).lines()
+def run_simulate(out: str | os.PathLike[str], options: SimulateOptions) -> list[str]:
+    """:func:`simulate` without callbacks; return the lines to print."""
+    return simulate(out, options).lines()

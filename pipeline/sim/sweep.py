@@ -31,6 +31,7 @@ from typing import Any
 
 from pipeline import __version__
 from pipeline.artifacts import make_header, remove_stale_temps, save_json
+from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import to_dict
 from pipeline.errors import ConfigError
 from pipeline.runs import Aggregate, RunFolder, RunHeader, aggregate
@@ -45,7 +46,7 @@ from pipeline.sim.sweep_folder import (
 )
 from pipeline.sim.writer import TrialWriter
 
-__all__ = ["Campaign", "SweepResult", "default_campaign", "run_sweep"]
+__all__ = ["Campaign", "SweepOptions", "SweepResult", "default_campaign", "run_sweep"]
 
 ProgressFn = Callable[[int, int, str], None]
 
@@ -54,7 +55,8 @@ ProgressFn = Callable[[int, int, str], None]
 class Campaign:
     """The trial runner a sweep drives (default: :func:`default_campaign`).
 
-    ``load_config(path)`` -> config; ``sample_trials(config, n, seed, mode)`` -> specs (each
+    ``load_config(path)`` -> config; ``sample_trials(config, n, seed, mode)`` -> specs (``mode``
+    the mode's label, as run folders record it; each
     with ``index`` and ``to_dict()``, the parameters its trial records); ``make_context(config)``
     -> picklable context; ``run_trial(spec, context)`` -> result (module-level, importable);
     ``write_trial(run_dir, result)`` writes trials/NNN.npz + .json; ``finish(run_dir, aggregate,
@@ -69,6 +71,32 @@ class Campaign:
     write_trial: Callable[[Path, Any], Any]
     finish: Callable[[Path, Aggregate, Any], Any] | None = None
     inputs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """What ``pipeline sweep`` is asked to do: built once by the command line, passed through
+    :func:`pipeline.compose.sweep` to :func:`run_sweep`.
+
+    ``grid``: the axes (``NAME=START:STOP:COUNT`` or ``NAME=A,B,C``, :mod:`pipeline.sim.grid`);
+    ``trials_per_cell`` per cell and mode, sampled from ``seed`` (the same in every cell);
+    ``modes`` in order (duplicates dropped); ``config``, ``model``, ``shape``: the inputs (None:
+    the defaults); ``backend`` ``local`` or ``ray`` (at ``address``; or a
+    :class:`~pipeline.sim.backends.Backend`) with ``workers``;
+    ``threshold``: the success rate of the envelope summary.
+    """
+
+    grid: tuple[str, ...]
+    trials_per_cell: int = 20
+    modes: tuple[AvoidanceMode, ...] = (AvoidanceMode.DYNAMIC,)
+    config: Path | None = None
+    seed: int = 0
+    backend: str | Backend = "local"
+    address: str | None = None
+    workers: int | None = None
+    model: Path | None = None
+    shape: Path | None = None
+    threshold: float = ENVELOPE_THRESHOLD
 
 
 @dataclass(frozen=True)
@@ -197,33 +225,28 @@ def _lines(doc: Mapping[str, Any], folder: SweepFolder, ran: int, total: int, se
 
 def run_sweep(
     out: Path,
-    grid: Sequence[str],
-    trials_per_cell: int = 20,
-    modes: Sequence[str] = ("dynamic",),
-    config: Path | None = None,
-    seed: int = 0,
-    backend: str | Backend = "local",
-    address: str | None = None,
-    workers: int | None = None,
-    model: Path | None = None,
-    shape: Path | None = None,
-    threshold: float = ENVELOPE_THRESHOLD,
+    options: SweepOptions,
+    *,
     progress: ProgressFn | None = None,
     campaign: Campaign | None = None,
     aliases: Mapping[str, str] | None = None,
 ) -> SweepResult:
-    """Run (or resume) a sweep into ``out``; write and return its ``sweep/1`` document.
+    """Run (or resume) the sweep of ``options`` into ``out``; write and return its ``sweep/1``
+    document. ``campaign``: the trial runner (default: :func:`default_campaign` of the options'
+    model and shape); ``aliases``: short axis names (:func:`pipeline.sim.grid.parse_grid`).
 
     Every trial is written as it arrives. When some fail, the rest are still written and
     :class:`~pipeline.sim.backends.TrialError` names the failures (a rerun completes them);
     ``sweep.json`` is written once every cell is complete.
     """
     t0 = time.monotonic()
+    o = options
+    grid, trials_per_cell, seed, config, threshold = o.grid, o.trials_per_cell, o.seed, o.config, o.threshold
     folder = SweepFolder(Path(out))
-    modes = list(dict.fromkeys(modes))
+    modes = [m.label for m in dict.fromkeys(o.modes)]  # as run folders and sweep.json record them
     _check(trials_per_cell, threshold, modes, folder.path)
     axes = parse_grid(grid, aliases)
-    campaign = campaign or default_campaign(model=model, shape=shape)
+    campaign = campaign or default_campaign(model=o.model, shape=o.shape)
     base = campaign.load_config(config)
     cells = make_cells(base, axes)
     remove_stale_temps(
@@ -238,7 +261,7 @@ def run_sweep(
             if progress:
                 progress(skipped + written, total, "sweep trials")
 
-        failed = _run_jobs(plan, campaign, backend, workers, address, report)
+        failed = _run_jobs(plan, campaign, o.backend, o.workers, o.address, report)
         if failed:
             label = "cell {} {} trial {}".format
             raise TrialError(failure_summary(failed, len(plan.jobs), lambda o: label(*o.key)))  # type: ignore[misc]
@@ -260,7 +283,7 @@ def run_sweep(
         cells=rows,
         envelope={m: envelope_summary(axes, rows, m) for m in modes},
         base_config=to_dict(base),
-        backend=backend if isinstance(backend, str) else backend.name,
+        backend=o.backend if isinstance(o.backend, str) else o.backend.name,
         package_version=__version__,
     )
     save_json(folder.sweep_json, doc)

@@ -75,6 +75,7 @@ from pipeline.errors import DataError
 from pipeline.sim.qp import I_ITER, I_SLACK, INFO_LEN, qp_solve
 from pipeline.sim.qp import _iws_size as _qp_iws_size
 from pipeline.sim.qp import _ws_size as _qp_ws_size
+from pipeline.so3 import quat_to_matrix
 
 __all__ = [
     "WI_LEN",
@@ -262,17 +263,6 @@ def geom_spheres(
     )
 
 
-def _quat_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def arm_spheres(
     model: Any,
     joints: tuple[str, ...] | list[str],
@@ -335,7 +325,7 @@ def arm_spheres(
             c, r = geom_spheres(int(model.geom_type[g]), model.geom_size[g], verts, spacing, max_cells)
         except DataError as e:
             raise DataError(f"{where}: geom {model.geom(g).name or g!r}: {e}") from None
-        Rg = _quat_mat(np.asarray(model.geom_quat[g], float))
+        Rg = quat_to_matrix(np.asarray(model.geom_quat[g], float))
         cb = c @ Rg.T + model.geom_pos[g]
         for k in range(len(r)):
             rows.append([b, link, cb[k, 0], cb[k, 1], cb[k, 2], r[k]])
