@@ -15,7 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from pipeline import kernel_cache
+
 __all__ = ["PackedLayout"]
+
+kernel_cache.check_once()  # before any layout exists: drop cached kernels compiled with other layouts
 
 
 class PackedLayout:

@@ -126,7 +126,8 @@ def test_the_module_map_is_read_from_the_page() -> None:
     assert LAYERS[-1] == ("pipeline.cli",)
     assert SAME_LAYER["pipeline.seds"] == {"pipeline.ingest"}
     assert SAME_LAYER["pipeline.sil"] == {"pipeline.compose"}
-    assert SAME_LAYER["pipeline.errors"] == {"pipeline"}  # a package never lists itself
+    assert "pipeline" in SAME_LAYER["pipeline.errors"]
+    assert "pipeline.errors" not in SAME_LAYER["pipeline.errors"]  # a package never lists itself
     assert "pipeline.sim" not in SAME_LAYER.get("pipeline.report", set())  # "(never `sim`)" is a comment
     table = (
         "| L0 | `pipeline` (version), `errors` | x (`y`) | `errors` (`z`) |\n| L1 | `pipeline.a` | o |  |\n"

@@ -16,8 +16,8 @@ kernels, the control tick); numpy code uses :meth:`~pipeline.packed.PackedLayout
 :meth:`~pipeline.packed.PackedLayout.view`.
 
 Numba's on-disk cache does not notice a change of this module in the kernels that froze its
-offsets: after changing a layout, delete the cache (``find pipeline -name '*.nb[ci]' -delete``);
-the tests that compare the kernels with the numpy path fail loudly if it is stale.
+offsets; :mod:`pipeline.kernel_cache` does: a fingerprint of the layout modules is kept beside
+the cache, and the cached kernels are deleted (and compile again) once a layout changes.
 """
 
 from __future__ import annotations
