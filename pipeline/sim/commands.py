@@ -19,6 +19,7 @@ from pipeline.artifacts import check_schema, load_json, make_header, remove_stal
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import load_config, to_dict
 from pipeline.errors import ConfigError, DataError
+from pipeline.sim import precompile
 from pipeline.sim.campaign import TASKS, iter_specs, run_campaign
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import resolve_robot
@@ -250,17 +251,23 @@ def simulate(
     o = options
     o.check()
     modes = tuple(dict.fromkeys(o.modes))
-    if notify is not None and kernels_cached() is False:
+    cold = kernels_cached() is False
+    if notify is not None and cold:
         notify(COMPILING)
-    ctx = load_inputs(
-        config=o.config,
-        model=o.model,
-        shape=o.shape,
-        robot=o.robot,
-        oracle=o.oracle,
-        preset=o.preset,
-        task=o.task,
-    )
+    helpers = precompile.start() if cold else None  # the late kernels compile beside this process's
+    try:
+        ctx = load_inputs(
+            config=o.config,
+            model=o.model,
+            shape=o.shape,
+            robot=o.robot,
+            oracle=o.oracle,
+            preset=o.preset,
+            task=o.task,
+        )
+    finally:
+        if helpers is not None:
+            helpers.close()
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():
         raise DataError(f"{out_dir}: exists and is not a folder")
@@ -318,14 +325,16 @@ COMPILING = (
 
 def kernels_cached() -> bool | None:
     """Whether numba's on-disk cache holds the trial loop's kernels for this source (checked on
-    the control tick, which the trial loop compiles with all the others); None when it cannot tell.
+    the two control ticks a trial runs, :func:`~pipeline.sim.control.tick.arm_tick` and
+    :func:`~pipeline.sim.control.tick.boxes_tick`, which compile with all the others); None when
+    it cannot tell.
 
     Reads numba's cache index (an internal of numba 0.5x-0.6x: any failure answers None)."""
     try:
-        from pipeline.sim.control.tick import control_tick
+        from pipeline.sim.control.tick import arm_tick, boxes_tick
 
-        cache: Any = getattr(control_tick, "_cache")  # noqa: B009 (numba's, untyped)
-        return bool(cache._cache_file._load_index())
+        caches: list[Any] = [getattr(k, "_cache") for k in (arm_tick, boxes_tick)]  # noqa: B009 (numba's, untyped)
+        return all(bool(c._cache_file._load_index()) for c in caches)
     except Exception:
         return None
 
@@ -341,7 +350,12 @@ def warmup() -> list[str]:
 
     cold = kernels_cached()
     t0 = time.perf_counter()
-    ctx = load_inputs()
+    helpers = precompile.start() if cold is False else None
+    try:
+        ctx = load_inputs()
+    finally:
+        if helpers is not None:
+            helpers.close()
     spec = sample_trials(ctx.config, 1, 0)[0]
     for mode in AvoidanceMode:
         run_trial(spec.with_mode(mode.label), ctx)  # a label: TrialSpec.avoidance (sim/campaign.py)
