@@ -35,16 +35,20 @@ def test_the_plan_is_the_trial_loops_argument_types() -> None:
     want = (q, q, x, J, *A[:9], q, A[9], A[10], A[11], A[12])
     assert planned.pop(("pipeline.sim.wholearm", "wholearm_qdot")) == [want]
     B = buffers.types  # TickBuffers: boxes, S, P, rows, out, Xc, Jc
-    f64 = signature(("float64",))[0]
-    assert planned.pop(("pipeline.avoidance.kernels", "modulate_point_kernel")) == [(B[3], x, x, f64, x, x)]
+    f64, i64 = signature(("float64", "int64"))
+    # _extra_points(J, ẋ_d, q, P, rows, mode, Xc, Jc, out)
+    assert planned.pop(("pipeline.sim.control.tick", "_extra_points")) == [
+        (J, x, q, B[2], B[3], i64, B[5], B[6], x)
+    ]
+    assert planned.pop(("pipeline.avoidance.kernels", "modulate_point3_kernel")) == [(B[3], x, x, f64, x, x)]
     for (module, name), sigs in planned.items():  # called from Python: the calls' own signatures
         called = getattr(importlib.import_module(module), name).signatures
         assert all(s in called for s in sigs), (name, sigs, called)
 
 
 def test_helpers_compile_their_group_and_a_single_cpu_starts_none() -> None:
-    assert start(cpus=1).processes == []
-    helpers = start(cpus=2)
+    assert start(cpus=1).processes == [] and start(cpus=2).processes == []
+    helpers = start(cpus=3)
     assert len(helpers.processes) == 1
     helpers.close()
     assert all(p.exitcode == 0 for p in helpers.processes)

@@ -341,6 +341,13 @@ def modulate_point_kernel(P, x, f, slide, out, S):  # type: ignore[no-untyped-de
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def modulate_point3_kernel(P, x, f, slide, out, S):  # type: ignore[no-untyped-def]
+    """:func:`modulate_point_kernel` for d = 3 only (the control tick's): the 3D specialisation
+    alone, so that a caller that is always 3D does not compile the 2D one (half the compile)."""
+    _run3(P, x.reshape((1, 3)), f.reshape((1, 3)), slide, out.reshape((1, 3)), S)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def modulate_batch_kernel(P, X, F, slide, out):  # type: ignore[no-untyped-def]
     """(N, d) points ``X`` with velocities ``F`` into ``out`` (N, d)."""
     _run_dispatch(P, X, F, slide, out, np.empty(scratch_size(P.shape[0], X.shape[1])))

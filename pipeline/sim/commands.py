@@ -319,7 +319,7 @@ def simulate(
 #: What ``pipeline simulate`` says before it compiles the kernels (``notify``).
 COMPILING = (
     "compiling the simulation's numba kernels (the first run after an install or a code change, "
-    "about 30 s; cached for later runs; `make` does it on install, or run `pipeline warmup`)"
+    "about a minute on 2 CPUs; cached for later runs; `make` does it on install, or run `pipeline warmup`)"
 )
 
 

@@ -32,18 +32,20 @@ Planned = tuple[str, str, tuple[str, ...]]
 _F = "float64"
 _C1 = "Array(float64, 1, 'C')"
 _C2 = "Array(float64, 2, 'C')"
+_C3 = "Array(float64, 3, 'C')"
 _A2 = "Array(float64, 2, 'A')"
 _I1 = "Array(int64, 1, 'C')"
 _I2 = "Array(int64, 2, 'C')"
 _B1 = "Array(bool, 1, 'C')"
 
 #: Groups of kernels, one helper process each, most useful first (a machine with few CPUs runs
-#: the first ones only). First what the main process reaches last: the whole-arm QP (called by
-#: :func:`~pipeline.sim.control.tick.arm_tick` after the modulation and the filter), the tracker's
-#: Kalman update and the contact checks (after the ticks); then the modulation kernel, which the
-#: tick reaches early (only worth a helper of its own).
+#: the first ones only). First what the main process reaches last: the extra control points' and
+#: the whole-arm QP's kernels (the tick reaches them after the modulation and the filter), the
+#: tracker's Kalman update and the contact checks (after the ticks); then the modulation kernel,
+#: which the tick reaches early (only worth a helper of its own).
 PLAN: tuple[tuple[Planned, ...], ...] = (
     (
+        ("pipeline.sim.control.tick", "_extra_points", (_A2, _C1, _C1, _C1, _C2, "int64", _C2, _C3, _C1)),
         (
             "pipeline.sim.wholearm",
             "wholearm_qdot",
@@ -56,7 +58,7 @@ PLAN: tuple[tuple[Planned, ...], ...] = (
         ("pipeline.sim.scene", "advance_reference", (_C1, _C1, _F, _C1, _C1)),
         ("pipeline.sim.sensing", "_rotate_noise", (_C1, _C1, _C1)),
     ),
-    (("pipeline.avoidance.kernels", "modulate_point_kernel", (_C2, _C1, _C1, _F, _C1, _C1)),),
+    (("pipeline.avoidance.kernels", "modulate_point3_kernel", (_C2, _C1, _C1, _F, _C1, _C1)),),
 )
 
 
@@ -91,10 +93,17 @@ class Precompile:
                 p.join()
 
 
+#: CPUs a machine needs for helpers: on 2 (shared) CPUs a helper's compile raced the main
+#: process's and the cold ``pipeline simulate`` took as long (81 s against 82 s) for 50 % more CPU.
+MIN_CPUS = 3
+
+
 def start(cpus: int | None = None) -> Precompile:
-    """Start one helper process per group of :data:`PLAN`, at most ``cpus − 1`` (default: this
-    machine's CPUs), none on one CPU; they run while the caller compiles the rest."""
-    n = min(len(PLAN), max(0, (cpus or os.cpu_count() or 1) - 1))
+    """Start one helper process per group of :data:`PLAN`, at most ``cpus − 2`` (default: this
+    machine's CPUs; none below :data:`MIN_CPUS`), so that the main process keeps a CPU of its own;
+    they run while the caller compiles the rest."""
+    cpus = cpus or os.cpu_count() or 1
+    n = min(len(PLAN), cpus - 2) if cpus >= MIN_CPUS else 0
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
     ctx = mp.get_context(method)
     procs = [ctx.Process(target=compile_group, args=(PLAN[i],), daemon=True) for i in range(n)]

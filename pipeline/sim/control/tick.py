@@ -29,7 +29,7 @@ import numpy as np
 
 from pipeline import so3
 from pipeline.avoidance.cbf import filter_kernel
-from pipeline.avoidance.kernels import modulate_point_kernel, scratch_size
+from pipeline.avoidance.kernels import modulate_point3_kernel, scratch_size
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.seds.model import packed_layout
 from pipeline.sim.control.layout import O_AT, P_AT, ROW
@@ -171,7 +171,7 @@ def _avoid(
     if mode == _CBF:
         filter_kernel(rows, x, f, P[P_AT.cbf_alpha], np.inf, 1e6, ROW, out, np.empty(K), np.empty(K))
     else:
-        modulate_point_kernel(rows, x, f, P[P_AT.slide], out, np.empty(scratch_size(K, 3)))
+        modulate_point3_kernel(rows, x, f, P[P_AT.slide], out, np.empty(scratch_size(K, 3)))
 
 
 @numba.njit(cache=True, inline="always")
