@@ -105,7 +105,7 @@ def start(cpus: int | None = None) -> Precompile:
     cpus = cpus or os.cpu_count() or 1
     n = min(len(PLAN), cpus - 2) if cpus >= MIN_CPUS else 0
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    ctx = mp.get_context(method)
+    ctx: Any = mp.get_context(method)  # a fork or spawn context (its Process is not in BaseContext's stub)
     procs = [ctx.Process(target=compile_group, args=(PLAN[i],), daemon=True) for i in range(n)]
     for p in procs:
         p.start()
