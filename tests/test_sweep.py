@@ -228,4 +228,6 @@ def test_cli_sweep_real_trials(tmp_path):
         assert metrics["successes"] == cell["modes"]["dynamic"]["successes"]
         for p in (run / "trials").glob("*.json"):
             assert json.loads(p.read_text())["params"]["box_speed"] == cell["values"]["box_speed"]
+        scene = json.loads((run / "run.json").read_text())["scene"]  # what the report draws
+        assert scene["modes"] == ["dynamic"] and scene["resolved_by"] == "pipeline.sim"
     assert (out / "report.html").stat().st_size > 1_000_000  # plotly embedded

@@ -62,6 +62,8 @@ class Campaign:
     ``write_trial(run_dir, result)`` writes trials/NNN.npz + .json; ``finish(run_dir, aggregate,
     context)``: optional, writes the run folder's metrics.json once all its trials exist.
     ``inputs``: names of the input files, recorded in every ``run.json`` (and compared on resume).
+    ``scene(context)``: optional, the resolved scene ``run.json`` records (docs/architecture.md,
+    ``run/1``; the sweep adds its ``modes``).
     """
 
     load_config: Callable[[Path | None], Any]
@@ -71,6 +73,7 @@ class Campaign:
     write_trial: Callable[[Path, Any], Any]
     finish: Callable[[Path, Aggregate, Any], Any] | None = None
     inputs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    scene: Callable[[Any], Mapping[str, Any]] | None = None
 
 
 @dataclass(frozen=True)
@@ -135,6 +138,10 @@ def _plan(
     plan = _Plan([], [], {})
     inputs = {k: str(v) for k, v in campaign.inputs.items()}
     for cell in cells:
+        scene = None
+        if campaign.scene is not None:
+            plan.contexts[cell.id] = plan.contexts.get(cell.id) or campaign.make_context(cell.config)
+            scene = {**campaign.scene(plan.contexts[cell.id]), "modes": list(modes)}
         for mode in modes:
             rf = RunFolder(folder.run_dir(cell.id, mode))
             specs = list(campaign.sample_trials(cell.config, n, seed, mode))
@@ -147,6 +154,7 @@ def _plan(
                     config=to_dict(cell.config),
                     inputs=inputs,
                     params={"sweep_cell": cell.id, "cell": cell.values},
+                    scene=scene,
                 )
             )
             missing = [s for s in specs if rf.resume(s.index, s.to_dict()) is None]
@@ -304,7 +312,7 @@ def default_campaign(model: Path | None = None, shape: Path | None = None) -> Ca
     ``shape`` name other files). Imported here, not at the top, so that sweeps of other trial
     runners (and their workers) do not load MuJoCo and the compiled kernels."""
     from pipeline.sim import campaign as sim
-    from pipeline.sim.commands import load_inputs
+    from pipeline.sim.commands import load_inputs, run_scene
 
     base: dict[str, Any] = {}
 
@@ -323,4 +331,7 @@ def default_campaign(model: Path | None = None, shape: Path | None = None) -> Ca
         write_trial=sim.write_trial,
         finish=_finish_run,
         inputs={"model": str(model) if model else "builtin", "shape": str(shape) if shape else "builtin"},
+        scene=lambda ctx: run_scene(
+            ctx.config, ctx.envelope, modes=(), robot_name=ctx.robot_name, robot_path=ctx.robot_path
+        ),
     )
