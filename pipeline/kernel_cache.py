@@ -1,16 +1,18 @@
-"""Numba's on-disk cache of this package's kernels, kept in step with the packed layouts.
+"""Numba's on-disk cache of this package's kernels, kept in step with the sources it depends on.
 
-Numba keys a cached kernel on the stamp of the source file that defines it. The kernels freeze the
-offsets of the packed layouts (:mod:`pipeline.packed`, :mod:`pipeline.avoidance.layout`,
-:mod:`pipeline.sim.control.layout`) into their code as constants, so a changed layout module
-leaves every cache entry valid in numba's eyes and wrong. :func:`check` folds a fingerprint of
-the layout modules' sources into the cache: it is stored beside the cache
-(``pipeline/__pycache__/numba-layouts.sha256``), and when the layouts' fingerprint differs every
-cached kernel of the package is deleted, so that they compile again from the current layouts.
-:mod:`pipeline.packed` runs it once per process, on import, before any layout (and so any kernel
-that reads one) exists.
+Numba keys a cached kernel on the stamp of the source file that defines it, and nothing else: a
+kernel that freezes the offsets of a packed layout (:mod:`pipeline.packed`,
+:mod:`pipeline.avoidance.layout`, :mod:`pipeline.sim.control.layout`) as constants, or that calls
+a kernel of another module (compiled into it: the control tick holds the modulation, the CBF
+filter, the whole-arm QP), stays valid in numba's eyes after that other file changed, and wrong.
+:func:`check` folds a fingerprint of those sources (:data:`SOURCES`) into the cache: it is kept
+beside the cache (``pipeline/__pycache__/numba-sources.sha256``), and when the sources'
+fingerprint differs every cached kernel of the package is deleted, so that they compile again
+from the current code. :mod:`pipeline.packed` runs it once per process, on import, before any
+layout (and so any kernel that reads one) exists. ``tests/test_kernel_cache.py`` checks that
+:data:`SOURCES` holds every module whose kernels another module's kernels call.
 
-Only files are read here (no numba import): three small files hashed once per process. Numba's
+Only files are read here (no numba import): a few small files hashed once per process. Numba's
 default cache folders (``__pycache__`` beside the sources) are managed; a cache that
 ``NUMBA_CACHE_DIR`` moves elsewhere is not.
 """
@@ -23,21 +25,32 @@ from pathlib import Path
 
 from pipeline.artifacts import write_bytes_atomic
 
-__all__ = ["LAYOUT_SOURCES", "check", "check_once", "fingerprint", "stale_files"]
+__all__ = ["SOURCES", "check", "check_once", "fingerprint", "stale_files"]
 
 PACKAGE = Path(__file__).resolve().parent
-#: The modules whose layouts kernels freeze as constants (relative to the package).
-LAYOUT_SOURCES = ("packed.py", "avoidance/layout.py", "sim/control/layout.py")
-#: Where the fingerprint of the layouts the cache was compiled with is kept.
-STAMP = PACKAGE / "__pycache__" / "numba-layouts.sha256"
+#: The sources other files' kernels depend on (relative to the package): the packed layouts their
+#: offsets come from, then the modules whose kernels other modules' kernels call.
+SOURCES = (
+    "packed.py",
+    "avoidance/layout.py",
+    "sim/control/layout.py",
+    "avoidance/kernels.py",
+    "avoidance/cbf.py",
+    "sim/qp.py",
+    "sim/tracking.py",
+    "sim/wholearm.py",
+    "so3.py",
+)
+#: Where the fingerprint of the sources the cache was compiled from is kept.
+STAMP = PACKAGE / "__pycache__" / "numba-sources.sha256"
 
 _checked = False
 
 
 def fingerprint(package: Path = PACKAGE) -> str:
-    """SHA-256 over the layout modules' sources (a missing one counts as empty)."""
+    """SHA-256 over :data:`SOURCES` (a missing one counts as empty)."""
     h = hashlib.sha256()
-    for rel in LAYOUT_SOURCES:
+    for rel in SOURCES:
         h.update(rel.encode() + b"\0")
         with contextlib.suppress(OSError):
             h.update((package / rel).read_bytes())
@@ -52,8 +65,8 @@ def stale_files(package: Path = PACKAGE) -> list[Path]:
 
 
 def check(package: Path = PACKAGE, stamp: Path | None = None) -> list[Path]:
-    """Delete the package's cached kernels when the layouts changed since they were compiled (or
-    when no fingerprint was recorded beside them); record the current fingerprint. Returns the
+    """Delete the package's cached kernels when :data:`SOURCES` changed since they were compiled
+    (or when no fingerprint was recorded beside them); record the current fingerprint. Returns the
     deleted files. Never raises for a cache it cannot read or write (numba then recompiles or
     uses another cache folder)."""
     stamp = stamp or package / "__pycache__" / STAMP.name

@@ -19,7 +19,7 @@ from pipeline import kernel_cache
 
 __all__ = ["PackedLayout"]
 
-kernel_cache.check_once()  # before any layout exists: drop cached kernels compiled with other layouts
+kernel_cache.check_once()  # before any layout exists: drop cached kernels compiled from other sources
 
 
 class PackedLayout:

@@ -16,8 +16,9 @@ kernels, the control tick); numpy code uses :meth:`~pipeline.packed.PackedLayout
 :meth:`~pipeline.packed.PackedLayout.view`.
 
 Numba's on-disk cache does not notice a change of this module in the kernels that froze its
-offsets; :mod:`pipeline.kernel_cache` does: a fingerprint of the layout modules is kept beside
-the cache, and the cached kernels are deleted (and compile again) once a layout changes.
+offsets; :mod:`pipeline.kernel_cache` does: a fingerprint of the layout modules (and of the
+kernels other kernels call) is kept beside the cache, and the cached kernels are deleted (and
+compile again) once one of them changes.
 """
 
 from __future__ import annotations
