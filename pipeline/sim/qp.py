@@ -526,8 +526,8 @@ def qp_solve(
     status = 3
     it = 0
     if ok:
-        # np.int64, not a literal 0 / 1: numba would compile _gi once per literal value (twice)
-        status, it = _gi(H, g, lb, ub, C, d, np.int64(0), 0.0, x, lam, ws, iws, tol, maxit)
+        # a typed 0 / 1 (int of an int64), not a literal: numba compiles a callee once per literal value
+        status, it = _gi(H, g, lb, ub, C, d, int(np.int64(0)), 0.0, x, lam, ws, iws, tol, maxit)
     if status == 1 and relax_weight > 0.0:
         hmax = 1.0
         for i in range(n):
@@ -537,7 +537,9 @@ def qp_solve(
         o = _ws_core(nv)
         xr = ws[o : o + nv]
         lr = ws[o + nv : o + 3 * nv + m]
-        status2, it2 = _gi(H, g, lb, ub, C, d, np.int64(1), relax_weight * hmax, xr, lr, ws, iws, tol, maxit)
+        status2, it2 = _gi(
+            H, g, lb, ub, C, d, int(np.int64(1)), relax_weight * hmax, xr, lr, ws, iws, tol, maxit
+        )
         it += it2
         if status2 == 0:
             for i in range(n):
