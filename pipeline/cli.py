@@ -280,10 +280,44 @@ def simulate(
         str,
         typer.Option("--task", help="hold: hold the target (the paper); reach: reach it from a demo start."),
     ] = "hold",
+    transport: Annotated[
+        Transport | None,
+        typer.Option(
+            "--transport",
+            help="Software in the loop: the controller runs as a node in its own process, over this "
+            "transport (docs/deploy.md).",
+        ),
+    ] = None,
+    lockstep: Annotated[
+        bool,
+        typer.Option(
+            "--lockstep/--realtime",
+            help="With --transport: the plant waits for each command (trial files equal the in-process "
+            "ones) or keeps the wall clock (latencies recorded).",
+        ),
+    ] = True,
+    session: Annotated[
+        Path | None, typer.Option("--session", help="With --transport: record the node's session MCAP.")
+    ] = None,
 ) -> None:
     """Run closed-loop MuJoCo dodge trials of the KUKA arm against a sliding, spinning box."""
     from pipeline.compose import simulate as run_simulate
     from pipeline.sim.commands import SimulateOptions
+
+    runner_for = None
+    if transport is not None:
+        from pipeline.sil.campaign import SilRunners
+
+        modes = _modes(avoidance)
+        runner_for = SilRunners(
+            transport.value,
+            lockstep=lockstep,
+            notify=_note,
+            record=None if session is None else str(session),
+            several=len(modes) > 1,
+        )
+    elif session is not None or not lockstep:
+        raise _fail("--session and --realtime need --transport")
 
     options = SimulateOptions(
         config=config,
@@ -300,13 +334,161 @@ def simulate(
         address=address,
         task=task,
     )
-    _emit(run_simulate(out, options, record=record, record_all=record_all, progress=Progress(), notify=_note))
+    _emit(
+        run_simulate(
+            out,
+            options,
+            record=record,
+            record_all=record_all,
+            progress=Progress(),
+            notify=_note,
+            runner_for=runner_for,
+        )
+    )
 
 
 def _note(line: str) -> None:
     """A line of information on stderr (not part of the command's output)."""
     sys.stderr.write(f"{line}\n")
     sys.stderr.flush()
+
+
+# --------------------------------------------------------------------------- deployment
+
+
+class Transport(str, Enum):
+    zenoh = "zenoh"
+    dds = "dds"
+
+
+TransportOpt = Annotated[Transport, typer.Option("--transport", help="zenoh (rmw_zenoh's wire format) | dds")]
+NamespaceOpt = Annotated[str, typer.Option("--namespace", help="ROS 2 namespace of every topic.")]
+DomainOpt = Annotated[int, typer.Option("--domain", min=0, max=232, help="ROS domain id.")]
+#: where the node listens and the plant connects when neither is told (zenoh peers, no router needed)
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7448"
+
+
+def _transport_options(
+    transport: Transport, namespace: str, domain: int, listen: list[str] | None, connect: list[str] | None,
+    default: str,
+) -> dict[str, Any]:  # fmt: skip
+    opts: dict[str, Any] = {"kind": transport.value, "domain": domain, "namespace": namespace}
+    if transport is Transport.zenoh:
+        if not listen and not connect:
+            listen, connect = (
+                ([DEFAULT_ENDPOINT], None) if default == "listen" else (None, [DEFAULT_ENDPOINT])
+            )
+        opts["listen"], opts["connect"] = list(listen or ()), list(connect or ())
+    elif listen or connect:
+        raise _fail("--listen/--connect are zenoh endpoints; DDS finds its peers by discovery")
+    return opts
+
+
+@command
+def serve(
+    model: ModelOpt = None,
+    shape: BoxShapeOpt = None,
+    config: DodgeConfigOpt = None,
+    robot: Annotated[
+        str | None, typer.Option("--robot", help="Arm: lwr4, iiwa14, panda or an MJCF file.")
+    ] = None,
+    avoidance: Annotated[Avoidance, typer.Option("--avoidance", help="Avoidance mode.")] = Avoidance.dynamic,
+    transport: TransportOpt = Transport.zenoh,
+    namespace: NamespaceOpt = "",
+    domain: DomainOpt = 0,
+    listen: Annotated[list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on.")] = None,
+    connect: Annotated[
+        list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to (e.g. a router).")
+    ] = None,
+    acceleration: Annotated[
+        float,
+        typer.Option(
+            "--acceleration", min=0.1, help="Joint acceleration limit [rad/s²] every command keeps."
+        ),
+    ] = 1e4,
+    sil: Annotated[
+        bool, typer.Option("--sil", help="Also serve the software-in-the-loop topics (pipeline plant).")
+    ] = False,
+    record_session: Annotated[
+        Path | None, typer.Option("--record", help="Record the session to this MCAP file.")
+    ] = None,
+    live: Annotated[
+        int | None, typer.Option("--live", min=0, max=65535, help="Serve a Foxglove live view on this port.")
+    ] = None,
+) -> None:
+    """Run the dodge controller as a ROS 2 node: joint states in, joint commands out, at the robot's rate."""
+    from pipeline.sil.host import serve_node
+    from pipeline.sim.commands import load_inputs
+
+    ctx = load_inputs(config=config, model=model, shape=shape, robot=robot)
+    opts = _transport_options(transport, namespace, domain, listen, connect, "listen")
+    summary = serve_node(
+        ctx,
+        AvoidanceMode.parse(avoidance.value),
+        opts,
+        acceleration=acceleration,
+        sil=sil,
+        ready=_ready,
+        record=None if record_session is None else str(record_session),
+        live=live,
+    )
+    counts = summary.get("counts", {})
+    _emit(
+        f"node stopped: {counts.get('states', 0)} joint states answered, {sum(summary.get('drops', {}).values())} "
+        f"messages dropped, {sum(summary.get('violations', {}).values())} limit clamps"
+    )
+
+
+def _ready(line: str) -> None:
+    typer.echo(line)
+    sys.stdout.flush()
+
+
+@command
+def plant(
+    config: DodgeConfigOpt = None,
+    model: ModelOpt = None,
+    shape: BoxShapeOpt = None,
+    robot: Annotated[
+        str | None, typer.Option("--robot", help="Arm: lwr4, iiwa14, panda or an MJCF file.")
+    ] = None,
+    preset: PresetOpt = None,
+    seed: SeedOpt = 0,
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Trials to run.")] = 20,
+    transport: TransportOpt = Transport.zenoh,
+    namespace: NamespaceOpt = "",
+    domain: DomainOpt = 0,
+    listen: Annotated[list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on.")] = None,
+    connect: Annotated[
+        list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to (the node's).")
+    ] = None,
+    live: Annotated[
+        int | None, typer.Option("--live", min=0, max=65535, help="Serve a Foxglove live view on this port.")
+    ] = None,
+) -> None:
+    """The simulated arm, table, boxes and tracker as a robot driver on the node's topics (real time)."""
+    import signal
+    import threading
+
+    from pipeline.sil.plant import run_plant
+    from pipeline.sim.commands import load_inputs
+
+    ctx = load_inputs(config=config, model=model, shape=shape, robot=robot, preset=preset)
+    opts = _transport_options(transport, namespace, domain, listen, connect, "connect")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    ok = n = 0
+    for s in run_plant(ctx, opts, trials=trials, seed=seed, preset=preset, live=live, say=_ready, stop=stop):
+        n += 1
+        ok += bool(s["success"])
+        lat = s["sil"]["state_to_command_us"]
+        typer.echo(
+            f"trial {s['index']:3d}: {'success' if s['success'] else 'FAILED '}  min clearance "
+            f"{1e3 * s['min_clearance']:6.1f} mm, {s['sil']['missed_deadlines']} late answers, "
+            f"joint state -> command {lat.get('p50', float('nan')):.0f} µs median"
+        )
+    _emit(f"plant: {ok}/{n} trials without contact")
 
 
 @command
@@ -410,7 +592,17 @@ def report(
         typer.Option("--bench", help="Other `pipeline bench -o` JSON to include (repeat; e.g. control)."),
     ] = None,
 ) -> None:
-    """Write a self-contained HTML report (and metrics.json) from run folders."""
+    """Write a self-contained HTML report (and metrics.json) from run folders, or the page of a
+    served session (one SESSION.mcap from `pipeline serve --record`)."""
+    if len(runs) == 1 and runs[0].suffix == ".mcap":
+        from pipeline.report.session import session_report
+
+        m = session_report(runs[0], out)
+        _emit(
+            f"wrote {out}: {m['joint_states']} joint states, {m['dodges']} dodges, "
+            f"{m['watchdog_events']} watchdog events over {m['duration_s']:.1f} s"
+        )
+        return
     from pipeline.compose import report as run_report
     from pipeline.report.commands import ReportOptions
 
@@ -510,6 +702,7 @@ class BenchName(str, Enum):
     modulation = "modulation"
     control = "control"
     campaign = "campaign"
+    runtime = "runtime"
     ingest = "ingest"
     envelope = "envelope"
 

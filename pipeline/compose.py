@@ -33,7 +33,13 @@ from pipeline.report.recording import record_run, record_trial
 from pipeline.report.scene import RunScene
 from pipeline.report.sweep_html import write_sweep_html
 from pipeline.runs import RunFolder
-from pipeline.sim.commands import SimulateOptions, default_model_path, default_shape_path, run_scene
+from pipeline.sim.commands import (
+    RunnerFactory,
+    SimulateOptions,
+    default_model_path,
+    default_shape_path,
+    run_scene,
+)
 from pipeline.sim.commands import simulate as run_simulation
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.envelope import box_envelope
@@ -123,9 +129,10 @@ def simulate(
     record_all: bool = False,
     progress: Callable[[int, int, str], None] | None = None,
     notify: Callable[[str], None] | None = None,
+    runner_for: RunnerFactory | None = None,
 ) -> list[str]:
-    """``pipeline simulate``: :func:`pipeline.sim.commands.simulate` of ``options`` (``progress``
-    and ``notify`` passed on), then the rerun recordings; return the lines to print.
+    """``pipeline simulate``: :func:`pipeline.sim.commands.simulate` of ``options`` (``progress``,
+    ``notify`` and ``runner_for`` passed on), then the rerun recordings; return the lines to print.
 
     ``record``: once each mode's campaign is done, record its :data:`NOTABLE_RECORDINGS` notable
     trials (failures, closest dodges: what the report shows); ``record_all``: every trial, as it
@@ -143,7 +150,12 @@ def simulate(
             errors.append(f"{npz.stem}: {' '.join(str(e).split())}")
 
     result = run_simulation(
-        out, options, on_trial=on_trial if record_all else None, progress=progress, notify=notify
+        out,
+        options,
+        on_trial=on_trial if record_all else None,
+        progress=progress,
+        notify=notify,
+        runner_for=runner_for,
     )
     recorded = 0
     if record and not record_all:

@@ -162,8 +162,8 @@ def test_session_decodes_with_its_schemas(
                 elif channel.topic == JOINT_STATES:
                     assert list(m.name) == list(joints)
                     states.append((message.log_time, np.array(m.position)))
-                elif channel.topic == "dodge/status":
-                    assert json.loads(m.data)["mode"] == "dynamic"
+                elif channel.topic == "dodge/status":  # the node's type: a DiagnosticArray
+                    assert {kv.key: kv.value for kv in m.status[0].values}["mode"] == "dynamic"
             elif channel.message_encoding == "protobuf":
                 assert schema is not None and schema.encoding == "protobuf"
                 cls = classes.setdefault(schema.id, _decoders(schema))

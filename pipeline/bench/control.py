@@ -34,7 +34,7 @@ GOAL_US = 50.0
 
 def _states(ctx: TrialContext, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """(qpos, box state 13) samples of a real dynamic trial while the box is near the arm."""
-    spec = sample_trials(ctx.config, 1, 0, AvoidanceMode.DYNAMIC.label)[0]  # TrialSpec.avoidance: a label
+    spec = sample_trials(ctx.config, 1, 0, AvoidanceMode.DYNAMIC)[0]
     res = simulate_trial(spec, ctx)
     a = res.arrays
     g = a["gamma_box"]

@@ -227,8 +227,9 @@ def _status_values(m: Any) -> dict[str, Any]:
             for kv in st.values:
                 out[str(kv.key)] = str(kv.value)
             out.setdefault("level", int(st.level))
-        if "controller.dodging" in out:
-            out["dodging"] = out["controller.dodging"] not in ("0", "False", "false", "")
+        flag = out.get("dodging", out.get("controller.dodging"))
+        if flag is not None:  # KeyValues are text: "0" / "False" mean no
+            out["dodging"] = str(flag) not in ("0", "0.0", "False", "false", "")
         return out
     try:
         return dict(json.loads(m.data))

@@ -12,7 +12,7 @@ topic                        type                            from
                              (position = reference, velocity = feed-forward, ros2_control's
                              topic-based convention; header stamp = the state's)
 ``obstacles/<name>/pose``    ``geometry_msgs/msg/PoseStamped`` :meth:`SessionRecorder.tracker_frame`
-``dodge/status``             ``std_msgs/msg/String``         :meth:`SessionRecorder.status` (a JSON object)
+``dodge/status``             ``diagnostic_msgs/msg/DiagnosticArray`` the node's status (:meth:`SessionRecorder.status`: a mapping, as KeyValues)
 ``flange/pose``              ``geometry_msgs/msg/PoseStamped`` forward kinematics of every joint
                              state (the recorder's own ``MjData``), header stamp = the state's
 any other                    any type rosbags knows          :meth:`SessionRecorder.raw` (CDR bytes)
@@ -54,6 +54,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
 from pipeline.errors import ConfigError, DataError
+from pipeline.runtime.messages import DIAGNOSTIC_ARRAY, encode_status
 
 __all__ = [
     "FLANGE",
@@ -68,6 +69,8 @@ JOINT_STATES = "joint_states"
 JOINT_COMMAND = "joint_command"
 FLANGE = "flange/pose"
 STATUS = "dodge/status"
+#: the node's status type (pipeline.runtime.node)
+STATUS_T = DIAGNOSTIC_ARRAY
 
 JOINT_STATE_T = "sensor_msgs/msg/JointState"
 POSE_T = "geometry_msgs/msg/PoseStamped"
@@ -174,7 +177,7 @@ class SessionRecorder:
         self.errors: list[str] = []
         self._closed = False
         self._stop = threading.Event()
-        for topic, typ in ((JOINT_STATES, JOINT_STATE_T), (JOINT_COMMAND, JOINT_STATE_T), (STATUS, STRING_T)):
+        for topic, typ in ((JOINT_STATES, JOINT_STATE_T), (JOINT_COMMAND, JOINT_STATE_T), (STATUS, STATUS_T)):
             self._channel(topic, typ)
         if self._fk is not None:
             self._channel(FLANGE, POSE_T)
@@ -312,9 +315,13 @@ class SessionRecorder:
         elif kind == "obs":
             _, _, name, stamp, p, q = item
             self._write(obstacle_topic(name), POSE_T, self._pose_msg(stamp, p, q), ns)
-        elif kind == "status":
-            text = json.dumps(item[2], default=_json_value, allow_nan=False)
-            self._write(STATUS, STRING_T, self._ts.types[STRING_T](data=text), ns)
+        elif kind == "status":  # the node's own type: one DiagnosticStatus, its values as KeyValues
+            values = {
+                k: json.dumps(v, default=_json_value) if isinstance(v, dict | list) else v
+                for k, v in item[2].items()
+            }
+            self._channel(STATUS, STATUS_T).log(encode_status(values), log_time=ns)
+            self.written[STATUS] += 1
         elif kind == "raw":
             _, _, topic, msgtype, cdr = item
             self._channel(topic, msgtype).log(cdr, log_time=ns)

@@ -24,6 +24,7 @@ import queue
 import random
 import time
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,7 @@ from pipeline.sim.reach import reach_nominal
 from pipeline.sim.spec import TrialSpec
 from pipeline.sim.trial import Plant, TrialResult, run_in_process
 
-__all__ = ["TRANSPORTS", "SilRunner", "run_realtime", "sil_trials"]
+__all__ = ["TRANSPORTS", "SilRunner", "SilRunners", "run_realtime", "sil_trials"]
 
 TRANSPORTS = ("zenoh", "dds")
 
@@ -296,3 +297,35 @@ def _one(
     }
     remote.reset(-1 - spec.index, plant.obstacle_names)  # between trials: the node waits, no watchdog
     return TrialResult(index=spec.index, summary=summary, arrays=arrays)
+
+
+class SilRunners:
+    """The runner factory of ``pipeline simulate --transport KIND`` (:class:`pipeline.sim.commands.RunnerFactory`):
+    one :class:`SilRunner` per mode, each with its own node process; ``record``: the sessions'
+    MCAP (one per mode: ``<stem>-<mode>.mcap`` when there are several)."""
+
+    def __init__(
+        self,
+        transport: str,
+        *,
+        lockstep: bool = True,
+        notify: Callable[[str], None] | None = None,
+        record: str | None = None,
+        several: bool = False,
+    ) -> None:
+        if transport not in TRANSPORTS:
+            raise ConfigError(f"unknown transport {transport!r}; valid: {', '.join(TRANSPORTS)}")
+        self.transport, self.lockstep, self.notify = transport, lockstep, notify
+        self.record, self.several = record, several
+
+    def describe(self) -> str:
+        return f"{self.transport} ({'lockstep' if self.lockstep else 'real time'})"
+
+    def __call__(self, ctx: TrialContext, mode: AvoidanceMode) -> SilRunner:
+        record = self.record
+        if record is not None and self.several:
+            p = Path(record)
+            record = str(p.with_name(f"{p.stem}-{AvoidanceMode(mode).label}{p.suffix}"))
+        return SilRunner(
+            ctx, mode, transport=self.transport, lockstep=self.lockstep, notify=self.notify, record=record
+        )

@@ -214,7 +214,7 @@ def serve_node(
                     metadata={"mode": AvoidanceMode(mode).label, "period_s": f"{first.period:g}"},
                 )
                 subs += attach_recorder(tr, rec, obstacles)
-            if live is not None or rec is not None:
+            if live is not None:  # (recording alone keeps the ROS 2 topics: the view costs the node CPU)
                 view = LiveView(
                     first.model,
                     port=live,

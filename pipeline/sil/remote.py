@@ -72,6 +72,7 @@ class RemoteController:
         self._telemetry: dict[tuple[int, int], np.ndarray] = {}
         self._ready: set[int] = set()
         self._acks: set[tuple[int, tuple[int, int]]] = set()
+        self._waiting: set[tuple[int, int]] = set()  # stamps of the states sent and not yet answered
         self._state_pub = transport.publisher(TOPIC_STATE, messages.JOINT_STATE)
         self._pose_pubs: dict[str, Any] = {}
         self._reset_pub = transport.publisher(protocol.TOPIC_RESET, protocol.STRING)
@@ -108,8 +109,11 @@ class RemoteController:
             cmd = messages.decode_command(rx.payload, self._joints)
         except DataError:
             return
+        key = _key(cmd.stamp)
         with self._cond:
-            self._commands[_key(cmd.stamp)] = (cmd, rx.arrival)
+            if key not in self._waiting:  # a late answer to a state given up on (or of an earlier trial)
+                return
+            self._commands[key] = (cmd, rx.arrival)
             self._cond.notify_all()
 
     def _on_telemetry(self, rx: Received) -> None:
@@ -117,8 +121,11 @@ class RemoteController:
             v = protocol.decode_telemetry(rx.payload)
         except DataError:
             return
+        key = _key(float(v[_T["stamp"]][0]))
         with self._cond:
-            self._telemetry[_key(float(v[_T["stamp"]][0]))] = v
+            if key not in self._waiting:
+                return
+            self._telemetry[key] = v
             self._cond.notify_all()
 
     def _on_ack(self, rx: Received) -> None:
@@ -158,6 +165,7 @@ class RemoteController:
             self._commands.clear()
             self._telemetry.clear()
             self._acks.clear()
+            self._waiting.clear()
         while True:  # the reset is repeated until answered: a late subscriber may miss the first
             self._reset_pub.publish(protocol.encode_reset(trial, self._names))
             with self._cond:
@@ -186,11 +194,14 @@ class RemoteController:
 
     def command(self, state: JointState) -> JointCommand:
         key = _key(state.stamp)
+        with self._cond:
+            self._waiting.add(key)
         t_sent = time.monotonic()
         self._state_pub.publish(messages.encode_joint_state(state, self._joints))
         limit = self.timeout if self.lockstep else self.deadline
         with self._cond:
             got = self._cond.wait_for(lambda: key in self._commands and key in self._telemetry, timeout=limit)
+            self._waiting.discard(key)
             if not got:
                 if self.lockstep:
                     raise RemoteTimeout(

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from pipeline.artifacts import check_schema, load_json, make_header, remove_stale_temps, save_json
 from pipeline.avoidance.modes import AvoidanceMode
@@ -25,6 +25,7 @@ from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import resolve_robot
 from pipeline.sim.envelope import BoxEnvelope
 from pipeline.sim.reach import demo_starts, reachable_starts
+from pipeline.sim.spec import TrialSpec
 from pipeline.sim.trial import TrialContext, TrialResult, prepare
 
 __all__ = [
@@ -233,6 +234,16 @@ class SimulateResult:
         return [*out, *self.warnings, f"run folder: {self.out}"]
 
 
+class RunnerFactory(Protocol):
+    """Builds the trial runner of one mode (:func:`pipeline.sim.campaign.run_campaign`'s ``runner``)."""
+
+    def __call__(
+        self, ctx: TrialContext, mode: AvoidanceMode
+    ) -> Callable[[Sequence[TrialSpec]], Iterable[TrialResult]]: ...
+
+    def describe(self) -> str: ...
+
+
 def simulate(
     out: str | os.PathLike[str],
     options: SimulateOptions,
@@ -240,13 +251,16 @@ def simulate(
     on_trial: OnTrial | None = None,
     progress: Callable[[int, int, str], None] | None = None,
     notify: Callable[[str], None] | None = None,
+    runner_for: RunnerFactory | None = None,
 ) -> SimulateResult:
     """Run ``options.trials`` sampled dodge trials for each of ``options.modes`` into ``out``.
 
     One mode: ``out`` is its run folder. Several: ``out/<mode>/`` each (the mode's label), and
     ``out/metrics.json`` gathers them (``{"modes": {mode: metrics}}``). ``on_trial`` is called as
     each trial is written (``pipeline simulate`` records it there); ``progress`` as trials finish;
-    ``notify`` with a line before the kernels compile.
+    ``notify`` with a line before the kernels compile. ``runner_for``: how a mode's trials run when
+    not in this process's pool (software in the loop, :mod:`pipeline.sil`: the CLI passes it; run.json
+    records its ``describe()`` as ``transport``).
     """
     o = options
     o.check()
@@ -277,21 +291,22 @@ def simulate(
     ):  # the folder of run folders: a killed writer of its metrics.json (each mode's own: RunFolder.open)
         remove_stale_temps(out_dir)
     starts = _reach_starts(ctx, result.warnings) if o.task == "reach" else None
-    # TrialSpec.avoidance is still a label (sim/campaign.py): labels cross into the campaign here
-    labels = [m.label for m in modes]
     scene = run_scene(
         ctx.config, ctx.envelope, modes=modes, robot_name=ctx.robot_name, robot_path=ctx.robot_path
     )
     run_info = {"preset": o.preset or "paper", "oracle": ctx.config.sensing.oracle, "task": o.task}
     specs = iter_specs(
-        ctx.config, o.trials, o.seed, labels, o.preset, task=o.task, model=ctx.model, starts=starts
+        ctx.config, o.trials, o.seed, modes, o.preset, task=o.task, model=ctx.model, starts=starts
     )
-    for label in labels:
+    if runner_for is not None:
+        run_info["transport"] = runner_for.describe()
+    for mode in modes:
+        label = mode.label  # run folders and metrics are keyed by the label
         rd = out_dir / label if len(modes) > 1 else out_dir
         result.run_dirs[label] = rd
         result.metrics[label] = run_campaign(
             rd,
-            specs[label],
+            specs[mode],
             ctx,
             workers=o.workers,
             backend=o.backend,
@@ -299,9 +314,10 @@ def simulate(
             address=o.address,
             on_trial=on_trial,
             run_info={**run_info, "scene": scene},  # the scene: run.json's (RunHeader)
+            runner=runner_for(ctx, mode) if runner_for is not None else None,
         )
     if len(modes) > 1:
-        first = result.metrics[labels[0]]
+        first = result.metrics[modes[0].label]
         save_json(
             out_dir / "metrics.json",
             make_header(
@@ -358,7 +374,7 @@ def warmup() -> list[str]:
             helpers.close()
     spec = sample_trials(ctx.config, 1, 0)[0]
     for mode in AvoidanceMode:
-        run_trial(spec.with_mode(mode.label), ctx)  # a label: TrialSpec.avoidance (sim/campaign.py)
+        run_trial(spec.with_mode(mode), ctx)
     dt = time.perf_counter() - t0
     if cold is False:
         return [f"compiled the simulation's numba kernels in {dt:.1f} s (cached for later runs)"]
