@@ -1,11 +1,11 @@
-"""The whole-arm tick's QP: our numba solver (pipeline.sim.qp) against library solvers. Not a test;
+"""The whole-arm tick's QP: our numba solver (pipeline.controller.qp) against library solvers. Not a test;
 run by hand:
 
     .venv/bin/python benchmarks/qp_solvers.py [--quick] [-n 10000]
 
-Problems: the QPs that :func:`pipeline.sim.wholearm.wholearm_qdot` builds on random LWR states with a
+Problems: the QPs that :func:`pipeline.controller.wholearm.wholearm_qdot` builds on random LWR states with a
 box (random pose, twist) next to the arm and the table (7 joint velocities, 14 bounds, up to 14
-barrier rows), captured with :func:`pipeline.sim.wholearm.last_qp`. Per solver: the median wall time
+barrier rows), captured with :func:`pipeline.controller.wholearm.last_qp`. Per solver: the median wall time
 of one call from Python (``perf_counter_ns`` around the call: what a Python control loop pays), the
 solver's own reported solve time where it has one, and for ours the mean time per solve inside a
 compiled loop (what a numba tick pays: a library cannot be called from inside the numba tick).
@@ -27,9 +27,8 @@ import numpy as np
 from numba import njit
 
 from pipeline.avoidance.layout import obstacle_row, pack_row
-from pipeline.sim.qp import INFO_LEN, qp_solve, qp_workspace
-from pipeline.sim.robot import lwr4_mjcf
-from pipeline.sim.wholearm import (
+from pipeline.controller.qp import INFO_LEN, qp_solve, qp_workspace
+from pipeline.controller.wholearm import (
     WI_LEN,
     WI_ROWS,
     WholeArmParams,
@@ -41,6 +40,7 @@ from pipeline.sim.wholearm import (
     wholearm_qdot,
     wholearm_workspace,
 )
+from pipeline.sim.robot import lwr4_mjcf
 
 QDMAX = np.radians([110.0, 110.0, 128.0, 128.0, 204.0, 184.0, 184.0])
 JOINTS = tuple(f"joint{i}" for i in range(1, 8))

@@ -25,7 +25,7 @@ def _best(f, number: int, repeat: int = 7) -> float:
 
 
 def time_tracker(number: int) -> dict[str, float]:
-    from pipeline.sim.tracking import BoxTracker
+    from pipeline.controller.tracking import BoxTracker
     from pipeline.so3 import quat_exp
 
     tr = BoxTracker()
@@ -94,8 +94,8 @@ def time_cbf(number: int) -> dict[str, float]:
 def accuracy_table(quick: bool) -> list[str]:
     """RMS errors (per axis, after 0.15 s) of the estimate at the filter time on a box sliding at
     1.5 m/s decelerating at 2 m/s², spinning at 240 deg/s decelerating at 3 rad/s²."""
+    from pipeline.controller.tracking import BoxTracker, TrackerConfig
     from pipeline.sim.sensing import simulate_measurements
-    from pipeline.sim.tracking import BoxTracker, TrackerConfig
     from pipeline.so3 import quat_exp, quat_log, quat_multiply
 
     conj = np.array([1.0, -1.0, -1.0, -1.0])

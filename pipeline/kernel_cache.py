@@ -2,7 +2,7 @@
 
 Numba keys a cached kernel on the stamp of the source file that defines it, and nothing else: a
 kernel that freezes the offsets of a packed layout (:mod:`pipeline.packed`,
-:mod:`pipeline.avoidance.layout`, :mod:`pipeline.sim.control.layout`) as constants, or that calls
+:mod:`pipeline.avoidance.layout`, :mod:`pipeline.controller.layout`) as constants, or that calls
 a kernel of another module (compiled into it: the control tick holds the modulation, the CBF
 filter, the whole-arm QP), stays valid in numba's eyes after that other file changed, and wrong.
 :func:`check` folds a fingerprint of those sources (:data:`SOURCES`) into the cache: it is kept
@@ -33,12 +33,13 @@ PACKAGE = Path(__file__).resolve().parent
 SOURCES = (
     "packed.py",
     "avoidance/layout.py",
-    "sim/control/layout.py",
+    "controller/layout.py",
     "avoidance/kernels.py",
     "avoidance/cbf.py",
-    "sim/qp.py",
-    "sim/tracking.py",
-    "sim/wholearm.py",
+    "geometry/shapes.py",
+    "controller/qp.py",
+    "controller/tracking.py",
+    "controller/wholearm.py",
     "so3.py",
 )
 #: Where the fingerprint of the sources the cache was compiled from is kept.

@@ -5,7 +5,7 @@ offsets and gives both what numba needs (plain ints, or a namedtuple of ints tha
 an argument or reads as a frozen module-level constant) and what numpy needs (slices and reshaped
 views). Used for the obstacle rows of the modulation (:mod:`pipeline.avoidance.layout`), the packed
 SEDS model (:meth:`pipeline.seds.model.SedsModel.packed`) and the control tick's vectors
-(:mod:`pipeline.sim.control.layout`); nothing in the pipeline writes an offset by hand.
+(:mod:`pipeline.controller.layout`); nothing in the pipeline writes an offset by hand.
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ Two layers over the same arithmetic:
 * compiled scalar kernels (numba, ``inline="always"``, so they cost nothing inside other kernels
   and allocate nothing): :func:`qmul`, :func:`qexp`, :func:`qlog`, :func:`qnormalize` on scalars
   and tuples, :func:`rotation_from_quat` and :func:`exp_and_left_jacobian` writing into (3, 3)
-  arrays; used by the controller tick (:mod:`pipeline.sim.control`), the box filter
-  (:mod:`pipeline.sim.tracking`) and the sensor (:mod:`pipeline.sim.sensing`);
+  arrays; used by the controller tick (:mod:`pipeline.controller`), the box filter
+  (:mod:`pipeline.controller.tracking`) and the sensor (:mod:`pipeline.sim.sensing`);
 * thin numpy wrappers for one (4,) / (3,) value or a stack (N, 4) / (N, 3), looping over the same
   kernels: :func:`quat_multiply`, :func:`quat_exp`, :func:`quat_log`, :func:`quat_normalize`,
   :func:`quat_to_matrix`, :func:`matrix_to_quat`.

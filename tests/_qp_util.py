@@ -1,4 +1,4 @@
-"""A library QP solver as the reference of the tests of pipeline.sim.qp / wholearm."""
+"""A library QP solver as the reference of the tests of pipeline.controller.qp / wholearm."""
 
 from __future__ import annotations
 

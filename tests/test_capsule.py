@@ -119,7 +119,7 @@ def test_packed_row_of_a_capsule():
 def test_inflation_by_a_sphere_is_exact_for_a_round_capsule():
     """Γ of the row inflated by ρ (the whole-arm rows' rule) is (dist / (r + ρ))²: ≥ 1 exactly
     when the sphere of radius ρ does not meet the capsule (its Minkowski sum)."""
-    from pipeline.sim.wholearm import _gamma_inflated, _row_factor
+    from pipeline.controller.wholearm import _gamma_inflated, _row_factor
 
     rng = np.random.default_rng(3)
     q = random_quaternion(rng)
@@ -321,8 +321,7 @@ def test_wholearm_screening_of_a_capsule_row_is_the_inflated_distance():
     of (dist(centre, segment) / (η r + ρ))² (computed here from MuJoCo's poses, independently)."""
     import mujoco
 
-    from pipeline.sim.robot import lwr4_mjcf
-    from pipeline.sim.wholearm import (
+    from pipeline.controller.wholearm import (
         WI_LEN,
         WI_ROWS,
         WholeArmParams,
@@ -332,6 +331,7 @@ def test_wholearm_screening_of_a_capsule_row_is_the_inflated_distance():
         wholearm_qdot,
         wholearm_workspace,
     )
+    from pipeline.sim.robot import lwr4_mjcf
 
     m = mujoco.MjModel.from_xml_string(lwr4_mjcf())
     joints = tuple(f"joint{i}" for i in range(1, 8))

@@ -33,7 +33,7 @@ def test_a_changed_layout_drops_the_cached_kernels(tmp_path: Path) -> None:
     assert check(pkg, stamp) == []  # same layouts: the cache is kept
     assert stale_files(pkg) == [pkg / "avoidance" / "__pycache__" / "kernels.f-10.py312.nbi"]
 
-    (pkg / "sim" / "control" / "layout.py").write_text("WIDTH = 4\n")  # a layout changes
+    (pkg / "controller" / "layout.py").write_text("WIDTH = 4\n")  # a layout changes
     assert check(pkg, stamp) == [pkg / "avoidance" / "__pycache__" / "kernels.f-10.py312.nbi"]
     assert stale_files(pkg) == []
     assert stamp.read_text().strip() == fingerprint(pkg)
@@ -77,7 +77,7 @@ def test_every_module_whose_kernels_other_kernels_call_is_a_source() -> None:
     import ast
 
     mods = _kernel_modules()
-    assert "pipeline.sim.control.tick" in mods and "pipeline.avoidance.kernels" in mods
+    assert "pipeline.controller.tick" in mods and "pipeline.avoidance.kernels" in mods
     called = set()
     for rel in mods.values():
         tree = ast.parse((kernel_cache.PACKAGE / rel).read_text(encoding="utf-8"))

@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from pipeline.controller.wholearm import arm_spheres
 from pipeline.errors import DataError
 from pipeline.sim.posture import Region, _box_sdist, _link_minima, choose_posture
 from pipeline.sim.robot import lwr4_mjcf
-from pipeline.sim.wholearm import arm_spheres
 
 LWR_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 LWR_SEED = np.array([0.0, 0.6, 0.0, 1.6, 0.0, 1.0, 0.0])
@@ -137,8 +137,8 @@ def test_region_changes_the_choice(lwr):
     res_far = choose_posture(lwr, LWR_JOINTS, "ee", TARGET, region=far)
     res_def = choose_posture(lwr, LWR_JOINTS, "ee", TARGET)
     _check_solution(lwr, LWR_JOINTS, "ee", TARGET, res_far)
+    from pipeline.controller.wholearm import sphere_centres
     from pipeline.sim.posture import posture_clearances
-    from pipeline.sim.wholearm import sphere_centres
 
     A = arm_spheres(lwr, LWR_JOINTS)
     d = mujoco.MjData(lwr)

@@ -20,9 +20,9 @@ def test_the_plan_is_the_trial_loops_argument_types() -> None:
     this process made (kernels called from Python), or from the control tick's own arguments (the
     kernels it calls)."""
     from pipeline.avoidance.modes import AvoidanceMode
+    from pipeline.controller.tick import arm_tick
     from pipeline.sim.campaign import run_trial, sample_trials
     from pipeline.sim.commands import load_inputs
-    from pipeline.sim.control.tick import arm_tick
 
     ctx = load_inputs()  # prepares a trial context: every kernel of the trial loop runs once ...
     run_trial(sample_trials(ctx.config, 1, 0, AvoidanceMode.DYNAMIC)[0], ctx)  # ... and in a trial
@@ -33,11 +33,11 @@ def test_the_plan_is_the_trial_loops_argument_types() -> None:
     )  # ArmArrays: xanchor, xaxis, jnt, xpos, xmat, spheres, links, rows, params, info, link_gamma, ws, iws
     # wholearm_qdot(q, posture, flange velocity, J, the ArmArrays up to params, q̇ out, info, link_gamma, ws, iws)
     want = (q, q, x, J, *A[:9], q, A[9], A[10], A[11], A[12])
-    assert planned.pop(("pipeline.sim.wholearm", "wholearm_qdot")) == [want]
+    assert planned.pop(("pipeline.controller.wholearm", "wholearm_qdot")) == [want]
     B = buffers.types  # TickBuffers: boxes, S, P, rows, out, Xc, Jc
     f64, i64 = signature(("float64", "int64"))
     # _extra_points(J, ẋ_d, q, P, rows, mode, Xc, Jc, out)
-    assert planned.pop(("pipeline.sim.control.tick", "_extra_points")) == [
+    assert planned.pop(("pipeline.controller.tick", "_extra_points")) == [
         (J, x, q, B[2], B[3], i64, B[5], B[6], x)
     ]
     assert planned.pop(("pipeline.avoidance.kernels", "modulate_point3_kernel")) == [(B[3], x, x, f64, x, x)]

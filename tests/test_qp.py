@@ -1,4 +1,4 @@
-"""The numba QP solver (pipeline.sim.qp) against a library solver on random problems."""
+"""The numba QP solver (pipeline.controller.qp) against a library solver on random problems."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from _qp_util import reference_qp
 from numba import njit
 from scipy.optimize import linprog
 
-from pipeline.sim.qp import (
+from pipeline.controller.qp import (
     I_ITER,
     I_OBJ,
     I_SLACK,

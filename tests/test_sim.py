@@ -14,6 +14,10 @@ from conftest import assert_clean_error, run_cli
 from pipeline.artifacts import load_json, load_npz
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import from_dict
+from pipeline.controller.layout import O_AT, O_LEN
+from pipeline.controller.params import ControlParams, ObstacleParams, pack_params, pack_rows
+from pipeline.controller.reference import reference_tick
+from pipeline.controller.tick import control_tick
 from pipeline.errors import ConfigError, DataError
 from pipeline.seds.model import SedsModel
 from pipeline.sim.campaign import sample_trials
@@ -26,16 +30,6 @@ from pipeline.sim.commands import (
 )
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import TrialContext
-from pipeline.sim.control import (
-    O_AT,
-    O_LEN,
-    ControlParams,
-    ObstacleParams,
-    control_tick,
-    pack_params,
-    pack_rows,
-    reference_tick,
-)
 from pipeline.sim.robot import LWR4, lwr4_mjcf
 from pipeline.sim.scene import build_scene, launch_box
 from pipeline.sim.sensing import BoxSensing, PoseSensor

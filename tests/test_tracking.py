@@ -1,5 +1,5 @@
 """Optical tracking: the sensor model (pipeline.sim.sensing) and the error-state Kalman filter
-(pipeline.sim.tracking)."""
+(pipeline.controller.tracking)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from pipeline.config import from_dict
+from pipeline.controller import tracking as trk
+from pipeline.controller.tracking import BoxTracker, TrackerConfig
 from pipeline.errors import ConfigError, DataError
-from pipeline.sim import tracking as trk
 from pipeline.sim.sensing import PoseSensor, simulate_measurements
-from pipeline.sim.tracking import BoxTracker, TrackerConfig
 from pipeline.so3 import quat_exp, quat_log, quat_multiply
 
 CONJ = np.array([1.0, -1.0, -1.0, -1.0])

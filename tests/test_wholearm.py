@@ -1,4 +1,4 @@
-"""Whole-arm protection (pipeline.sim.wholearm): sphere covering, Jacobians, inflation, the per-tick QP."""
+"""Whole-arm protection (pipeline.controller.wholearm): sphere covering, Jacobians, inflation, the per-tick QP."""
 
 from __future__ import annotations
 
@@ -10,10 +10,8 @@ import pytest
 from _qp_util import reference_qp
 
 from pipeline.avoidance.layout import obstacle_row, pack_row
-from pipeline.errors import DataError
-from pipeline.sim.qp import INFEASIBLE, SOLVED
-from pipeline.sim.robot import lwr4_mjcf
-from pipeline.sim.wholearm import (
+from pipeline.controller.qp import INFEASIBLE, SOLVED
+from pipeline.controller.wholearm import (
     S_LINK,
     S_R,
     WI_GMIN,
@@ -30,6 +28,8 @@ from pipeline.sim.wholearm import (
     wholearm_qdot,
     wholearm_workspace,
 )
+from pipeline.errors import DataError
+from pipeline.sim.robot import lwr4_mjcf
 
 JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 Q_SEED = np.array([0.0, 0.6, 0.0, 1.6, 0.0, 1.0, 0.0])
@@ -373,7 +373,7 @@ def _dls(J, xd, z, lam):
 
 
 def test_no_obstacle_is_todays_damped_least_squares(lwr):
-    """Nothing near and bounds inactive: the QP's minimiser is the DLS step of pipeline.sim.control."""
+    """Nothing near and bounds inactive: the QP's minimiser is the DLS step of pipeline.controller."""
     m, A = lwr
     rng = np.random.default_rng(6)
     far = _row((0.2, 0.3, 0.2), (2, 2, 2), (5.0, 5.0, 0.0))

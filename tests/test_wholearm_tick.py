@@ -8,10 +8,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pipeline.controller.wholearm import WI_SLACK
 from pipeline.sim.campaign import TrialSpec, sample_trials
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.trial import Plant, prepare, simulate_trial, trial_controller
-from pipeline.sim.wholearm import WI_SLACK
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """The avoidance modes of the dodge controller, one enum for the CLI, the config and the kernels.
 
 The integer values are the codes the compiled control tick reads from its packed parameters
-(:mod:`pipeline.sim.control`); numba compares against the members directly.
+(:mod:`pipeline.controller`); numba compares against the members directly.
 """
 
 from __future__ import annotations
@@ -60,5 +60,5 @@ def sees_obstacle_velocity(mode: int) -> bool:
     """Whether the controller in ``mode`` (an :class:`AvoidanceMode` or its integer code) uses the
     obstacles' velocities: every mode but the quasi-static baseline (``NONE`` does not avoid, so
     the answer does not change its command). The one rule for the compiled tick (which compiles
-    this very function, :mod:`pipeline.sim.control.tick`) and its numpy reference."""
+    this very function, :mod:`pipeline.controller.tick`) and its numpy reference."""
     return mode != AvoidanceMode.QUASI_STATIC

@@ -1,12 +1,12 @@
 """``pipeline bench control``: cost of one 1 kHz control tick beside the raw cost of ``mj_step``.
 
 The tick is what the trial loop runs per control period: extrapolate the box estimate to the
-control time (:func:`pipeline.sim.tracking.predict_state`), read the end-effector position and
-Jacobian (``mj_jacSite``), and the fused :func:`pipeline.sim.control.control_tick` (SEDS ``f`` →
+control time (:func:`pipeline.controller.tracking.predict_state`), read the end-effector position and
+Jacobian (``mj_jacSite``), and the fused :func:`pipeline.controller.control_tick` (SEDS ``f`` →
 modulation with box and table → DLS IK → joint speed scaling). Timed one tick at a time with
 ``perf_counter_ns`` on states along a real dynamic trial (the box near the arm, Γ of a few), the
 median reported; in the same run the plain-numpy version of the same tick
-(:func:`pipeline.sim.control.reference_tick`: ``pipeline.avoidance.modulate`` on
+(:func:`pipeline.controller.reference_tick`: ``pipeline.avoidance.modulate`` on
 ``Obstacle`` objects, numpy DLS) and bare ``mj_step`` calls of the same model. Goal: <= 50 µs.
 """
 
@@ -21,13 +21,13 @@ import numpy as np
 
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.bench.common import BenchRun, Measured, Progress
+from pipeline.controller.reference import reference_tick
+from pipeline.controller.tick import arm_tick, control_tick
+from pipeline.controller.tracking import predict_state
+from pipeline.controller.wholearm import WI_ROWS
 from pipeline.sim.campaign import sample_trials
 from pipeline.sim.commands import load_inputs
-from pipeline.sim.control import control_tick, reference_tick
-from pipeline.sim.control.tick import arm_tick
-from pipeline.sim.tracking import predict_state
 from pipeline.sim.trial import TrialContext, prepare, simulate_trial
-from pipeline.sim.wholearm import WI_ROWS
 
 GOAL_US = 50.0
 

@@ -19,7 +19,7 @@ says what ``w`` is:
   it is minimised by the clamp). The gradient is the terms' gradient at ``w`` (the clamp's own
   derivative drops out: the segment point is a minimiser), continuous everywhere (Γ is C¹ and convex).
 
-**Inflation by a sphere** of radius ``ρ`` [m] (the whole-arm barrier rows, :mod:`pipeline.sim.wholearm`):
+**Inflation by a sphere** of radius ``ρ`` [m] (the whole-arm barrier rows, :mod:`pipeline.controller.wholearm`):
 every scaled length grows by ``c ρ``, ``s_j → s_j + c ρ`` (the capsule's L stays), with the Minkowski
 factor ``c`` of :func:`minkowski_factor`: for an ellipsoid and for a capsule ``c = (s_max + s_min) /
 (2 √(s_max s_min))`` (the inflated ellipsoid contains the Minkowski sum of the ellipsoid and the ball;
@@ -30,7 +30,7 @@ of radius ``r + ρ`` around the same segment *is* the Minkowski sum. For higher 
 The compiled scalar functions (:func:`odd_power`, :func:`gamma_term`, :func:`axis_coordinate`,
 :func:`shape_term`, :func:`minkowski_factor3`) are what every kernel calls: the modulation
 (:mod:`pipeline.avoidance.kernels`), the CBF rows (:mod:`pipeline.avoidance.cbf`), the whole-arm rows
-(:mod:`pipeline.sim.wholearm`) and the control tick (:mod:`pipeline.sim.control.tick`); they read the
+(:mod:`pipeline.controller.wholearm`) and the control tick (:mod:`pipeline.controller.tick`); they read the
 ``kind`` and ``half_length`` fields of the packed obstacle row (:mod:`pipeline.avoidance.layout`). The
 numpy twins beside them (:func:`axis_coordinates`, :func:`gamma_terms`, :func:`local_gamma_and_gradient`,
 :func:`minkowski_factor`, :func:`inflated_scale`) are what the numpy code calls (the shapes'

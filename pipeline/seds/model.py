@@ -180,7 +180,7 @@ class SedsModel:
 
         ``f(x) = Σ_k h_k (A_k x + b_k)`` with ``h_k ∝ exp(log_weight_k − ½ (x − μ_k)ᵀ S_k⁻¹ (x − μ_k))``
         (the constant ``(2π)^(d/2)`` cancels in the normalisation); the 1 kHz controller evaluates
-        it so (:mod:`pipeline.sim.control`).
+        it so (:mod:`pipeline.controller`).
         """
         d = self.dim
         lay = packed_layout(d)

@@ -15,15 +15,14 @@ import numpy as np
 from pipeline import so3
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
+from pipeline.controller.controller import Controller
+from pipeline.controller.layout import O_AT, ROW
 from pipeline.errors import DataError
 from pipeline.runtime.node import JointLimits, Node, NodeConfig, install_signal_handlers
 from pipeline.runtime.transport import Received, Transport, open_transport
 from pipeline.sil import protocol
 from pipeline.sil.protocol import TELEMETRY
 from pipeline.sim.context import TrialContext
-from pipeline.sim.control import O_AT
-from pipeline.sim.control.layout import ROW
-from pipeline.sim.controller import Controller
 from pipeline.sim.trial import build_controller
 
 __all__ = ["HostedController", "live_snapshot", "node_limits", "serve_node"]
@@ -32,7 +31,7 @@ _T = {name: TELEMETRY.slice(name) for name in TELEMETRY.names}
 
 
 class HostedController:
-    """A :class:`~pipeline.sim.controller.Controller` as the node runs it, with what its host adds
+    """A :class:`~pipeline.controller.controller.Controller` as the node runs it, with what its host adds
     after each command went out (the node calls :meth:`after_command`, off the command's latency):
     the SIL telemetry (``publish``) and frame acknowledgements (``ack``), and the live view (a
     decimated snapshot). A :class:`~pipeline.controller.api.ControllerLike`."""

@@ -22,14 +22,13 @@ from typing import Any
 import numpy as np
 
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
+from pipeline.controller.layout import B_LEN, O_AT, O_LEN
 from pipeline.errors import DataError
 from pipeline.runtime import messages
 from pipeline.runtime.node import TOPIC_COMMAND, TOPIC_STATE, obstacle_topic
 from pipeline.runtime.transport import Received, Transport
 from pipeline.sil import protocol
 from pipeline.sil.protocol import TELEMETRY
-from pipeline.sim.control import O_AT, O_LEN
-from pipeline.sim.control.layout import B_LEN
 
 __all__ = ["RemoteController", "RemoteTimeout"]
 

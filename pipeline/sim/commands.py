@@ -341,13 +341,13 @@ COMPILING = (
 
 def kernels_cached() -> bool | None:
     """Whether numba's on-disk cache holds the trial loop's kernels for this source (checked on
-    the two control ticks a trial runs, :func:`~pipeline.sim.control.tick.arm_tick` and
-    :func:`~pipeline.sim.control.tick.boxes_tick`, which compile with all the others); None when
+    the two control ticks a trial runs, :func:`~pipeline.controller.tick.arm_tick` and
+    :func:`~pipeline.controller.tick.boxes_tick`, which compile with all the others); None when
     it cannot tell.
 
     Reads numba's cache index (an internal of numba 0.5x-0.6x: any failure answers None)."""
     try:
-        from pipeline.sim.control.tick import arm_tick, boxes_tick
+        from pipeline.controller.tick import arm_tick, boxes_tick
 
         caches: list[Any] = [getattr(k, "_cache") for k in (arm_tick, boxes_tick)]  # noqa: B009 (numba's, untyped)
         return all(bool(c._cache_file._load_index()) for c in caches)

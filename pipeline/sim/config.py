@@ -137,7 +137,7 @@ class BoxConfig:
 
 @dataclass(frozen=True)
 class SensingConfig:
-    """The optical tracker (:mod:`pipeline.sim.sensing`) and its Kalman filter (:mod:`pipeline.sim.tracking`).
+    """The optical tracker (:mod:`pipeline.sim.sensing`) and its Kalman filter (:mod:`pipeline.controller.tracking`).
 
     ``rate`` [Hz]; ``latency`` [s] capture-to-arrival delay plus up to ``latency_jitter`` [s];
     ``position_noise`` [m] σ per axis; ``orientation_noise_deg`` [deg] σ per axis of the error
@@ -230,7 +230,7 @@ class ControlConfig:
     ``points``: names of robot bodies whose origins are extra control points (wrist, forearm; empty:
     the end-effector only, as the paper), joining the IK while their Γ of the box < ``points_gamma``.
 
-    Whole-arm protection (:mod:`pipeline.sim.wholearm`): ``whole_arm`` keeps every moving link's
+    Whole-arm protection (:mod:`pipeline.controller.wholearm`): ``whole_arm`` keeps every moving link's
     covering spheres off every obstacle by one QP per tick (the flange keeps the paper's modulated
     velocity as its task; False: the paper's end-effector-only controller); ``barrier_alpha``
     [1/s] barrier gain α, ``barrier_gamma`` the level Γ_b the barrier keeps, ``gamma_on`` link rows

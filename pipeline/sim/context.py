@@ -17,25 +17,11 @@ import numpy as np
 
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import to_dict
-from pipeline.errors import ConfigError, DataError
-from pipeline.geometry.shapes import KIND_CODES
-from pipeline.seds.model import SedsModel
-from pipeline.sim.config import DodgeConfig
-from pipeline.sim.control import (
-    B_LEN,
-    O_LEN,
-    ControlParams,
-    ObstacleParams,
-    pack_params,
-    pack_rows,
-)
-from pipeline.sim.control.tick import ArmArrays, TickBuffers, arm_tick, boxes_tick
-from pipeline.sim.envelope import BoxEnvelope, box_envelope
-from pipeline.sim.posture import choose_posture
-from pipeline.sim.scene import Scene, advance_reference, arm_contact, build_scene, obstacle_contact
-from pipeline.sim.sensing import BoxSensing
-from pipeline.sim.tracking import predict_state
-from pipeline.sim.wholearm import (
+from pipeline.controller.layout import B_LEN, O_LEN
+from pipeline.controller.params import ControlParams, ObstacleParams, pack_params, pack_rows
+from pipeline.controller.tick import ArmArrays, TickBuffers, advance_reference, arm_tick, boxes_tick
+from pipeline.controller.tracking import predict_state
+from pipeline.controller.wholearm import (
     WI_LEN,
     ArmSpheres,
     WholeArmParams,
@@ -43,6 +29,14 @@ from pipeline.sim.wholearm import (
     pack_wholearm,
     wholearm_workspace,
 )
+from pipeline.errors import ConfigError, DataError
+from pipeline.geometry.shapes import KIND_CODES
+from pipeline.seds.model import SedsModel
+from pipeline.sim.config import DodgeConfig
+from pipeline.sim.envelope import BoxEnvelope, box_envelope
+from pipeline.sim.posture import choose_posture
+from pipeline.sim.scene import Scene, arm_contact, build_scene, obstacle_contact
+from pipeline.sim.sensing import BoxSensing
 
 __all__ = ["Prepared", "TrialContext", "prepare", "resolve_robot"]
 
@@ -201,8 +195,8 @@ class Prepared:
     table); ``points`` body ids of the extra control points.
 
     Whole-arm protection (``[control] whole_arm``): ``spheres`` the links' covering spheres
-    (:func:`pipeline.sim.wholearm.arm_spheres` of the scene's collision geoms); ``arm_params`` the
-    packed :class:`~pipeline.sim.wholearm.WholeArmParams`; ``arm_rows`` (2, width) the obstacle rows
+    (:func:`pipeline.controller.wholearm.arm_spheres` of the scene's collision geoms); ``arm_params`` the
+    packed :class:`~pipeline.controller.wholearm.WholeArmParams`; ``arm_rows`` (2, width) the obstacle rows
     of the link barriers (row 0 the box, filled per tick; row 1 the table with its Γ centred on the
     table top); ``joint_ids`` (7,) int64; ``scale_after`` the whole q̇ is scaled to the speed limits
     after the QP (the ``qp_limits = false`` ablation); ``geom_link`` (G,) the link name (body of
@@ -229,7 +223,7 @@ class Prepared:
     posture_index: int = -1
 
     def tick_buffers(self, mode: AvoidanceMode, boxes: np.ndarray, n_points: int) -> TickBuffers:
-        """Fresh :class:`~pipeline.sim.control.tick.TickBuffers` of a trial in ``mode``: the box
+        """Fresh :class:`~pipeline.controller.tick.TickBuffers` of a trial in ``mode``: the box
         estimates ``boxes`` (nb, B_LEN) (the caller's array), a copy of the obstacle rows, a zero
         output and ``n_points`` extra control points."""
         n = n_points
@@ -244,7 +238,7 @@ class Prepared:
         )
 
     def arm_arrays(self, d: Any) -> ArmArrays:
-        """Fresh :class:`~pipeline.sim.control.tick.ArmArrays` of :func:`~pipeline.sim.control.tick.arm_tick`
+        """Fresh :class:`~pipeline.controller.tick.ArmArrays` of :func:`~pipeline.controller.tick.arm_tick`
         on the MuJoCo data ``d`` of this scene: a copy of the arm's rows, a new workspace and
         info (the last info entry is the ``scale_after`` flag)."""
         K, L = self.arm_rows.shape[0], self.spheres.links.shape[0]

@@ -6,7 +6,7 @@ samples it: damped least-squares IK of the position task from ``n_seeds`` determ
 over the joint ranges (a scrambled Sobol sequence with a fixed seed; the optional hint ``q_seed``
 first), each pulled weakly towards its own seed in the null space so that the solutions stay
 distinct. Every solution that reaches x* (``tol``) is scored by the clearances of the links'
-covering spheres (:func:`pipeline.sim.wholearm.arm_spheres`), per sphere::
+covering spheres (:func:`pipeline.controller.wholearm.arm_spheres`), per sphere::
 
     clearance_s = min(z_s − r_s − z_table,  dist(p_s, region) − r_s),   capped at ``cap``
 
@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.controller.wholearm import S_LINK, S_R, ArmSpheres, arm_spheres, point_jacobian, sphere_centres
 from pipeline.errors import DataError
-from pipeline.sim.wholearm import S_LINK, S_R, ArmSpheres, arm_spheres, point_jacobian, sphere_centres
 
 __all__ = ["PostureResult", "Region", "choose_posture", "posture_clearances"]
 

@@ -45,17 +45,17 @@ _B1 = "Array(bool, 1, 'C')"
 #: which the tick reaches early (only worth a helper of its own).
 PLAN: tuple[tuple[Planned, ...], ...] = (
     (
-        ("pipeline.sim.control.tick", "_extra_points", (_A2, _C1, _C1, _C1, _C2, "int64", _C2, _C3, _C1)),
+        ("pipeline.controller.tick", "_extra_points", (_A2, _C1, _C1, _C1, _C2, "int64", _C2, _C3, _C1)),
         (
-            "pipeline.sim.wholearm",
+            "pipeline.controller.wholearm",
             "wholearm_qdot",
             (_C1, _C1, _C1, _A2, _C2, _C2, _I1, _C2, _C2, _C2, _I2, _C2, _C1, _C1, _C1, _C2, _C1, _I1),
         ),
-        ("pipeline.sim.tracking", "_update_kernel", (_C1, _C2, _F, _C1, _F, _F, _F, _F, _C2, _C2)),
+        ("pipeline.controller.tracking", "_update_kernel", (_C1, _C2, _F, _C1, _F, _F, _F, _F, _C2, _C2)),
         ("pipeline.sim.scene", "arm_contact", ("Array(int32, 2, 'C')", _B1, "int64", "int64", _B1)),
         ("pipeline.sim.scene", "obstacle_contact", ("Array(int32, 2, 'C')", _B1, _B1, _B1)),
         ("pipeline.sim.scene", "obstacle_contact", ("Array(int32, 2, 'A')", _B1, _B1, _B1)),
-        ("pipeline.sim.scene", "advance_reference", (_C1, _C1, _F, _C1, _C1)),
+        ("pipeline.controller.tick", "advance_reference", (_C1, _C1, _F, _C1, _C1)),
         ("pipeline.sim.sensing", "_rotate_noise", (_C1, _C1, _C1)),
     ),
     (("pipeline.avoidance.kernels", "modulate_point3_kernel", (_C2, _C1, _C1, _F, _C1, _C1)),),

@@ -32,7 +32,6 @@ from pipeline.robots.geometry import is_collision_geom, moving_bodies
 
 __all__ = [
     "Scene",
-    "advance_reference",
     "arm_contact",
     "build_scene",
     "launch_box",
@@ -399,12 +398,3 @@ def obstacle_contact(
             hit[g2] = True
             found = True
     return found
-
-
-@numba.njit(cache=True)
-def advance_reference(
-    q_ref: np.ndarray, qdot: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray
-) -> None:  # pragma: no cover - compiled
-    """Integrate the servo reference ``q_ref += q̇ dt`` in place, clipped to the joint range ``[lo, hi]``."""
-    for i in range(q_ref.shape[0]):
-        q_ref[i] = min(max(q_ref[i] + qdot[i] * dt, lo[i]), hi[i])

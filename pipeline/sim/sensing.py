@@ -9,9 +9,9 @@ probability ``dropout``, and delivers it ``latency + jitter · (1 + erf(m))/2`` 
 recorded pose stream.
 
 :class:`BoxSensing` joins the sensor with the error-state Kalman filter of
-:mod:`pipeline.sim.tracking` for the trial loop and exposes the estimate as one (13,) vector
+:mod:`pipeline.controller.tracking` for the trial loop and exposes the estimate as one (13,) vector
 ``[p, q (w x y z), v, ω]`` at the capture time of the last fused frame;
-:func:`pipeline.sim.tracking.predict_state` extrapolates it to the control time.
+:func:`pipeline.controller.tracking.predict_state` extrapolates it to the control time.
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ import numpy as np
 import numpy.typing as npt
 
 from pipeline import so3
+from pipeline.controller.controller import ObstacleFilter, tracker_config
+from pipeline.controller.tracking import TrackerConfig
 from pipeline.errors import DataError
-from pipeline.sim.controller import ObstacleFilter, tracker_config
-from pipeline.sim.tracking import TrackerConfig
 
 __all__ = [
     "BoxSensing",
@@ -101,7 +101,7 @@ class PoseSensor:
 
     @classmethod
     def from_config(cls, config: TrackerConfig, rng: np.random.Generator, t_start: float = 0.0) -> PoseSensor:
-        """The sensor of a :class:`~pipeline.sim.tracking.TrackerConfig` (rate, latency, jitter, noise, dropout)."""
+        """The sensor of a :class:`~pipeline.controller.tracking.TrackerConfig` (rate, latency, jitter, noise, dropout)."""
         return cls(
             config.rate_hz,
             config.latency_s,
@@ -211,7 +211,7 @@ def tracker_sensor(cfg: Any, rng: np.random.Generator) -> PoseSensor:
 
 class BoxSensing:
     """Sensor + filter of one box in one loop (the plant's tracker feeding the controller's
-    filter, :class:`pipeline.sim.controller.ObstacleFilter`). ``observe(t, p, q)`` at every physics
+    filter, :class:`pipeline.controller.controller.ObstacleFilter`). ``observe(t, p, q)`` at every physics
     step (true pose); returns True when new frames were fused; then :attr:`state` (13,)
     ``[p, q, v, ω]`` is the estimate at :attr:`time` (capture time of the last fused frame; −1
     before the first).

@@ -11,7 +11,7 @@ by the spec's seed. The loop per physics step ``t_i``:
    ``latency`` later to the estimator;
 3. at each control instant the controller reads the end-effector position and Jacobian and the
    box estimate (extrapolated to ``t_i`` when ``predict``; the truth when ``oracle``), runs
-   :func:`pipeline.sim.control.control_tick`, integrates the joint reference ``q_ref += q̇ dt`` and
+   :func:`pipeline.controller.control_tick`, integrates the joint reference ``q_ref += q̇ dt`` and
    sets the servos (position ``q_ref``, velocity ``q̇``);
 4. ``mj_step2`` integrates.
 
@@ -31,11 +31,10 @@ import numpy as np
 
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
+from pipeline.controller.controller import Controller, chain_index
+from pipeline.controller.layout import B_AT, O_AT
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.context import Prepared, TrialContext, prepare
-from pipeline.sim.control import O_AT
-from pipeline.sim.control.layout import B_AT
-from pipeline.sim.controller import Controller, chain_index
 from pipeline.sim.envelope import BoxEnvelope, box_envelope
 from pipeline.sim.reach import reach_nominal, start_posture
 from pipeline.sim.scene import launch_box, obstacle_contact
@@ -285,7 +284,7 @@ class Plant:
     def record(self, ctrl: Any) -> None:
         """One recorded sample; ``ctrl`` the controller's telemetry of its last tick (the command's
         ẋ, Γ of the nearest box, the box estimate, whether it saturated): a
-        :class:`~pipeline.sim.controller.Controller` in process."""
+        :class:`~pipeline.controller.controller.Controller` in process."""
         d, m, sc, rec = self.d, self.m, self.sc, self.rec
         t = self.t
         k = rec.k

@@ -53,14 +53,14 @@ stays finite near the centre, where ∇Γ → 0. Since ``dΓ_r/dt = ∇Γ_r·(�
 the O(dt²) error of a discrete tick. Rows that q̇ cannot change (``|n̂ᵀJ_p| < row_eps``, e.g. a
 sphere on the axis of joint 1) are left out and counted in ``info``.
 
-The QP over q̇ (n = 7) solved by :func:`pipeline.sim.qp.qp_solve`::
+The QP over q̇ (n = 7) solved by :func:`pipeline.controller.qp.qp_solve`::
 
     minimise  ½ |J_ee q̇ − ẋ_d|² + ½ w |q̇ − q̇_post|² + ½ μ |q̇|²
     s.t.      max(−m q̇max, (q_min + δq − q)/τ) ≤ q̇ ≤ min(m q̇max, (q_max − δq − q)/τ),
               the link barriers.
 
 Without active barriers and bounds, w = λ², μ = 0 this is exactly today's damped least squares
-``q̇ = z + Jᵀ(JJᵀ + λ²I)⁻¹(ẋ − Jz)`` with ``z = q̇_post`` (``pipeline.sim.control``). When the
+``q̇ = z + Jᵀ(JJᵀ + λ²I)⁻¹(ẋ − Jz)`` with ``z = q̇_post`` (``pipeline.controller``). When the
 barriers and the bounds cannot all hold the bounds stay hard and every barrier is relaxed by one
 common normal-velocity deficit t ≥ 0 [m/s] (weight ``relax``), reported in ``info``.
 """
@@ -75,6 +75,9 @@ import numpy as np
 from numba import njit
 
 from pipeline.avoidance.layout import obstacle_row
+from pipeline.controller.qp import I_ITER, I_SLACK, INFO_LEN, qp_solve
+from pipeline.controller.qp import _iws_size as _qp_iws_size
+from pipeline.controller.qp import _ws_size as _qp_ws_size
 from pipeline.errors import DataError
 from pipeline.geometry.shapes import (
     axis_coordinate,
@@ -84,9 +87,6 @@ from pipeline.geometry.shapes import (
     shape_term,
 )
 from pipeline.packed import PackedLayout
-from pipeline.sim.qp import I_ITER, I_SLACK, INFO_LEN, qp_solve
-from pipeline.sim.qp import _iws_size as _qp_iws_size
-from pipeline.sim.qp import _ws_size as _qp_ws_size
 from pipeline.so3 import quat_to_matrix
 
 __all__ = [
@@ -718,7 +718,7 @@ def wholearm_qdot(
     (nbody, 9): MuJoCo's ``data`` arrays after ``mj_kinematics`` (world frame); jnt (n,) int64 joint
     ids; spheres (S, 6), links (L, 2): :class:`ArmSpheres`; rows (K, 38) packed obstacles (pose and
     twist of this tick; K may be 0); P: :func:`pack_wholearm`. Out: qdot (n,) [rad/s]; info
-    (WI_LEN,): QP status (:mod:`pipeline.sim.qp`), barrier rows, rows skipped (q̇ cannot change
+    (WI_LEN,): QP status (:mod:`pipeline.controller.qp`), barrier rows, rows skipped (q̇ cannot change
     them), slack t [m/s], QP iterations, min Γ_r over links and obstacles, its link and obstacle,
     task error |J_ee q̇ − ẋ_d| [m/s], 1 if a speed or position bound is active; link_gamma (K, L)
     the smallest Γ_r of each link per obstacle (inf: no spheres); ws, iws:

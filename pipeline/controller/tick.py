@@ -14,9 +14,9 @@ One control tick (Khansari-Zadeh & Billard 2012, Sec. IV):
    (the direction in joint space is kept; components are never clipped).
 
 The tick reads its parameters from one packed float vector (layout
-:data:`pipeline.sim.control.layout.PARAMS`, packed by :func:`pipeline.sim.control.pack_params`),
+:data:`pipeline.controller.layout.PARAMS`, packed by :func:`pipeline.controller.pack_params`),
 so that a Python caller pays one dispatch per tick. The same maths in plain numpy is
-:func:`pipeline.sim.control.reference_tick` (tests compare the two).
+:func:`pipeline.controller.reference_tick` (tests compare the two).
 """
 
 from __future__ import annotations
@@ -31,12 +31,12 @@ from pipeline import so3
 from pipeline.avoidance.cbf import filter_kernel
 from pipeline.avoidance.kernels import modulate_point3_kernel, scratch_size
 from pipeline.avoidance.modes import AvoidanceMode, sees_obstacle_velocity
+from pipeline.controller.layout import O_AT, P_AT, ROW
+from pipeline.controller.wholearm import wholearm_qdot
 from pipeline.geometry.shapes import shape_term
 from pipeline.seds.model import packed_layout
-from pipeline.sim.control.layout import O_AT, P_AT, ROW
-from pipeline.sim.wholearm import wholearm_qdot
 
-__all__ = ["ArmArrays", "TickBuffers", "arm_tick", "boxes_tick", "control_tick"]
+__all__ = ["ArmArrays", "TickBuffers", "advance_reference", "arm_tick", "boxes_tick", "control_tick"]
 
 _SEDS = packed_layout(3)
 S_LOGW = _SEDS.offset("log_weight")
@@ -359,13 +359,13 @@ class TickBuffers(NamedTuple):
     """The arrays of the control tick that a trial allocates once (the caller writes ``boxes``,
     ``Xc`` and ``Jc`` before each tick and reads ``out`` after it).
 
-    ``boxes`` (nb, B_LEN) box state estimates (layout :data:`~pipeline.sim.control.layout.BOX`:
+    ``boxes`` (nb, B_LEN) box state estimates (layout :data:`~pipeline.controller.layout.BOX`:
     body origin, quaternion w x y z, linear velocity [m/s], angular velocity [rad/s], world frame);
     ``S`` packed SEDS rows (:meth:`~pipeline.seds.model.SedsModel.packed` of a 3D model); ``P``
-    packed parameters (:func:`~pipeline.sim.control.pack_params`); ``rows`` (nb + 1, width) packed
-    obstacles, the boxes then the table (:func:`~pipeline.sim.control.pack_rows`; the box rows'
+    packed parameters (:func:`~pipeline.controller.pack_params`); ``rows`` (nb + 1, width) packed
+    obstacles, the boxes then the table (:func:`~pipeline.controller.pack_rows`; the box rows'
     pose and twist are written by the tick); ``out`` (O_LEN,) receives (layout
-    :data:`~pipeline.sim.control.layout.OUT`) xdot (3) [m/s], qdot (7) [rad/s] after speed
+    :data:`~pipeline.controller.layout.OUT`) xdot (3) [m/s], qdot (7) [rad/s] after speed
     scaling, the speed ratio max|q̇_i|/q̇max_i before scaling, the smallest Γ of the boxes, Γ of
     the table, and |f(x)|; ``Xc`` (m, 3) positions and ``Jc`` (m, 3, 7) Jacobians of extra control
     points (m = 0: the end-effector only, the paper).
@@ -387,13 +387,13 @@ class ArmArrays(NamedTuple):
     """The whole-arm arrays of :func:`arm_tick` (passed as a plain ``tuple``, see :class:`TickBuffers`).
 
     ``xanchor`` … ``xmat``: MuJoCo's ``data`` arrays (read after ``mj_step1``); ``jnt`` (7,) joint
-    ids; ``spheres`` / ``links``: :class:`~pipeline.sim.wholearm.ArmSpheres`; ``rows`` (nb + 1,
+    ids; ``spheres`` / ``links``: :class:`~pipeline.controller.wholearm.ArmSpheres`; ``rows`` (nb + 1,
     width) the obstacle rows of the link barriers (rows 0..nb−1 written per tick from the boxes,
     the others static: the table, Γ centred on its top); ``params``:
-    :func:`~pipeline.sim.wholearm.pack_wholearm`; ``info`` (WI_LEN + 1,): the QP's info, last entry
+    :func:`~pipeline.controller.wholearm.pack_wholearm`; ``info`` (WI_LEN + 1,): the QP's info, last entry
     1 when the whole-vector scaling is applied after the QP; ``link_gamma`` (nb + 1, L) each link's
     smallest inflated Γ per obstacle; ``ws`` / ``iws`` scratch
-    (:func:`~pipeline.sim.wholearm.wholearm_workspace`).
+    (:func:`~pipeline.controller.wholearm.wholearm_workspace`).
     """
 
     xanchor: np.ndarray
@@ -486,12 +486,12 @@ def _tick(x: np.ndarray, J: np.ndarray, q: np.ndarray, b: TickBuffers) -> None: 
 def arm_tick(
     x: np.ndarray, J: np.ndarray, q: np.ndarray, buffers: tuple[np.ndarray, ...], arm: tuple[np.ndarray, ...]
 ) -> None:  # pragma: no cover - compiled
-    """One control tick with whole-arm protection (:mod:`pipeline.sim.wholearm`); ``buffers`` and
+    """One control tick with whole-arm protection (:mod:`pipeline.controller.wholearm`); ``buffers`` and
     ``arm`` plain tuples of :class:`TickBuffers` and :class:`ArmArrays`.
 
     :func:`boxes_tick` gives the flange's desired velocity ẋ_d (the paper's modulation, the CBF
     filter, or f itself for ``NONE``) in ``out[O_AT.xdot]`` and the demand ratio of its DLS solution
-    in ``out[O_AT.ratio]``; then one QP over q̇ (:func:`pipeline.sim.wholearm.wholearm_qdot`) tracks
+    in ``out[O_AT.ratio]``; then one QP over q̇ (:func:`pipeline.controller.wholearm.wholearm_qdot`) tracks
     ẋ_d with the posture ``k_null (q_rest − q)`` in the null space, subject to a Γ-barrier row per
     moving link per obstacle of the arm's rows: rows 0..nb−1 get the box rows of this tick (the
     same pose, twist and speed margin the flange's modulation used; zero twist when quasi-static),
@@ -537,3 +537,12 @@ def arm_tick(
         ratio = out[O_AT.ratio]
         _scale_to_limits(P, out)
         out[O_AT.ratio] = ratio
+
+
+@numba.njit(cache=True)
+def advance_reference(
+    q_ref: np.ndarray, qdot: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Integrate the servo reference ``q_ref += q̇ dt`` in place, clipped to the joint range ``[lo, hi]``."""
+    for i in range(q_ref.shape[0]):
+        q_ref[i] = min(max(q_ref[i] + qdot[i] * dt, lo[i]), hi[i])

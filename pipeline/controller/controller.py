@@ -5,7 +5,7 @@ A :class:`Controller` owns, per tracked obstacle, the Kalman filter of the track
 its lag compensation (the estimate extrapolated from the frame's capture time to the control
 time), the arm's kinematics (its own ``MjData`` on the kinematic model, filled from each joint
 state: no plant state is read), the compiled 1 kHz tick (SEDS ``f`` → modulation / CBF → IK →
-whole-arm QP, :mod:`pipeline.sim.control.tick`) and the integration of the joint reference
+whole-arm QP, :mod:`pipeline.controller.tick`) and the integration of the joint reference
 ``q_ref += q̇ T``. The two hosts call the same methods: the in-process simulation
 (:mod:`pipeline.sim.trial`) at every control instant of the MuJoCo plant, and the ROS 2 node for
 every joint state it receives.
@@ -32,13 +32,11 @@ import numpy as np
 
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
+from pipeline.controller.layout import B_AT, B_LEN, O_AT, P_AT
+from pipeline.controller.tick import TickBuffers, advance_reference, arm_tick, boxes_tick
+from pipeline.controller.tracking import BoxTracker, TrackerConfig, predict_state
+from pipeline.controller.wholearm import WI_SLACK
 from pipeline.errors import DataError
-from pipeline.sim.control import B_LEN, O_AT
-from pipeline.sim.control.layout import B_AT, P_AT
-from pipeline.sim.control.tick import TickBuffers, arm_tick, boxes_tick
-from pipeline.sim.scene import advance_reference
-from pipeline.sim.tracking import BoxTracker, TrackerConfig, predict_state
-from pipeline.sim.wholearm import WI_SLACK
 
 __all__ = ["Controller", "ObstacleFilter", "RestDetector", "chain_index", "tracker_config"]
 
@@ -57,7 +55,7 @@ def chain_index(adr: np.ndarray) -> slice | np.ndarray:
 
 
 def tracker_config(sensing: Any) -> TrackerConfig:
-    """The filter's :class:`~pipeline.sim.tracking.TrackerConfig` of a ``[sensing]`` config
+    """The filter's :class:`~pipeline.controller.tracking.TrackerConfig` of a ``[sensing]`` config
     (:class:`~pipeline.sim.config.SensingConfig`): its rate, latency and noise figures (the noise
     floored at 1e-9 so that the filter's covariances stay positive definite)."""
     return TrackerConfig(

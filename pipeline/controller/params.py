@@ -8,8 +8,8 @@ import numpy as np
 
 from pipeline.avoidance.layout import pack_row
 from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.controller.layout import PARAMS
 from pipeline.errors import DataError
-from pipeline.sim.control.layout import PARAMS
 
 __all__ = ["ControlParams", "ObstacleParams", "pack_params", "pack_rows"]
 
@@ -99,7 +99,7 @@ def pack_rows(c: ControlParams) -> np.ndarray:
 
 
 def pack_params(c: ControlParams) -> np.ndarray:
-    """The packed parameter vector (layout :data:`pipeline.sim.control.layout.PARAMS`) of the tick."""
+    """The packed parameter vector (layout :data:`pipeline.controller.layout.PARAMS`) of the tick."""
     P = PARAMS.zeros()
     values = {
         "mode": int(c.mode),

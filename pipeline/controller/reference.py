@@ -10,9 +10,9 @@ from pipeline import so3
 from pipeline.avoidance import Obstacle, modulate
 from pipeline.avoidance.cbf import cbf_filter
 from pipeline.avoidance.modes import AvoidanceMode, sees_obstacle_velocity
+from pipeline.controller.params import ControlParams
 from pipeline.geometry.superquadric import Superquadric
 from pipeline.seds.model import SedsModel
-from pipeline.sim.control.params import ControlParams
 
 __all__ = ["reference_tick"]
 
@@ -94,7 +94,7 @@ def reference_tick(
     Xc: np.ndarray | None = None,
     Jc: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Plain-numpy version of :func:`pipeline.sim.control.control_tick` (slow; for tests and as the
+    """Plain-numpy version of :func:`pipeline.controller.control_tick` (slow; for tests and as the
     readable spec).
 
     ``f`` is :meth:`SedsModel.f`, the modulation :func:`pipeline.avoidance.modulate` (numpy backend)

@@ -24,7 +24,7 @@ def _layout(name: str, fields: Sequence[tuple[str, int]]) -> PackedLayout:
     return PackedLayout(fields, offsets_type=record)
 
 
-#: the parameter vector of :func:`pipeline.sim.control.control_tick` (:func:`~pipeline.sim.control.pack_params`)
+#: the parameter vector of :func:`pipeline.controller.control_tick` (:func:`~pipeline.controller.pack_params`)
 PARAMS = _layout(
     "ParamOffsets",
     [
