@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -159,7 +160,7 @@ def arm_kinematics(
 # ---------------------------------------------------------------------------- recording
 
 
-@dataclass
+@dataclass(eq=False)
 class TaughtDemo:
     """One recorded demonstration: ``t`` (T,) joint-state stamps [s] (robot clock), ``q`` / ``qdot``
     (T, n) [rad, rad/s] as received, ``x`` (T, 3) flange positions [m] and ``quat`` (T, 4) w x y z
@@ -186,7 +187,7 @@ class TaughtDemo:
         return {
             "t_start": float(self.t[0]),
             "t_end": float(self.t[-1]),
-            "samples": int(len(self.t)),
+            "samples": len(self.t),
             "start": self.x[0].tolist(),
             "end": self.x[-1].tolist(),
             "path_length": float(seg.sum()),
@@ -436,7 +437,7 @@ class Teacher:
             )
         if out.exists() and not overwrite:
             raise DataError(f"{out}: exists; choose another output or remove it")
-        for a, b in zip(demos, demos[1:], strict=False):
+        for a, b in itertools.pairwise(demos):
             assert b.t[0] - a.t[-1] > self.gap, "demos closer than the ingest gap"
         summary = self.summary()
         write_bag(out, demos, self.joints, frame_id=self.frame_id, info=summary)
@@ -545,6 +546,7 @@ def record_demos(
     say: Callable[[str], None] = print,
     stop: threading.Event | None = None,
     ready: Callable[[str], None] | None = None,
+    kinematics: FlangeKinematics | None = None,
     **settings: Any,
 ) -> dict[str, Any]:
     """``pipeline teach -o OUT``: record demonstrations from ``joint_states`` on ``transport`` (the
@@ -552,10 +554,11 @@ def record_demos(
     (SIGINT), ``demos`` demos are recorded and the arm rests, ``idle`` [s] pass without a joint
     state after the first one, or ``timeout`` [s] pass; then write the bag (:meth:`Teacher.write`)
     and return its summary. ``settings``: :class:`Teacher`'s thresholds. ``ready(line)`` once
-    subscribed; ``say`` a line per demo."""
+    subscribed; ``say`` a line per demo. ``kinematics``: the arm's (None: :func:`arm_kinematics` of
+    ``config`` and ``robot``)."""
     if demos is not None and demos < 1:
         raise ConfigError(f"--demos must be >= 1, got {demos}")
-    teacher = Teacher(arm_kinematics(config, robot), **settings)
+    teacher = Teacher(kinematics or arm_kinematics(config, robot), **settings)
     stop = stop or threading.Event()
     tr = open_transport(**transport)
     try:
@@ -569,15 +572,13 @@ def record_demos(
             n = teacher.counts["states"]
             if n != last_count:
                 last_count, last_change = n, now
-            if len(teacher.demos) > seen:
-                for d in teacher.demos[seen:]:
-                    i = teacher.demos.index(d) + 1
-                    say(
-                        f"demo {i}: {d.duration:.2f} s, {len(d.t)} states, from "
-                        f"{np.round(d.x[0], 3).tolist()} to {np.round(d.x[-1], 3).tolist()} m"
-                    )
-                seen = len(teacher.demos)
-            seen = min(seen, len(teacher.demos))
+            got = list(teacher.demos)
+            for i, d in enumerate(got[seen:], start=seen + 1):
+                say(
+                    f"demo {i}: {d.duration:.2f} s, {len(d.t)} states, from "
+                    f"{np.round(d.x[0], 3).tolist()} to {np.round(d.x[-1], 3).tolist()} m"
+                )
+            seen = len(got)
             if demos is not None and len(teacher.demos) >= demos and not teacher.recording:
                 break
             if idle is not None and n > 0 and now - last_change > idle:
@@ -633,12 +634,21 @@ def teaching_paths(
     st = tuple(tuple(float(v) for v in s) for s in (starts if starts is not None else synth.TEACH_STARTS))
     tg = tuple(float(v) for v in (target if target is not None else synth.DEFAULT_TARGET))
     reaches = synth.teaching_demos(
-        st, tg, rate=1000.0, seed=seed, noise=noise, tremor=tremor, hold=0.0, hesitate=hesitate  # type: ignore[arg-type]
+        st,
+        tg,
+        rate=1000.0,
+        seed=seed,
+        noise=noise,
+        tremor=tremor,
+        hold=0.0,
+        hesitate=hesitate,  # type: ignore[arg-type]
     )
     return [HandPath(r.t, r.x) for r in reaches]
 
 
-def demo_paths(source: str | os.PathLike[str], *, topic: str | None = None, gap: float = 0.5) -> list[HandPath]:
+def demo_paths(
+    source: str | os.PathLike[str], *, topic: str | None = None, gap: float = 0.5
+) -> list[HandPath]:
     """The demos of a recording (a bag, MCAP, CSV, ... as ``pipeline ingest`` reads it, split at
     stamp gaps longer than ``gap`` [s]) as hand paths, in their recorded timing."""
     from pipeline.ingest.process import drop_nonincreasing, split_at_gaps
@@ -824,7 +834,9 @@ def teach_plant(
     prep = prepare(ctx)
     sc = prep.scene
     dt = float(ctx.config.physics.timestep)
-    plan = plan_teaching(sc, prep.q_home, teaching_paths() if paths is None else paths, dt=dt, pause=pause, control=control)
+    plan = plan_teaching(
+        sc, prep.q_home, teaching_paths() if paths is None else paths, dt=dt, pause=pause, control=control
+    )
     joints = tuple(sc.joint_names)
     speeds = np.radians(np.asarray(ctx.config.robot.speed_limits_deg, float))
     peak = np.abs(plan.qdot).max(axis=0)
@@ -872,7 +884,9 @@ def teach_plant(
     finally:
         if own:
             tr.close()
-    say(f"teach plant done: {sent} joint states, {len(plan.demos)} demos" + (f", {late} late" if late else ""))
+    say(
+        f"teach plant done: {sent} joint states, {len(plan.demos)} demos" + (f", {late} late" if late else "")
+    )
     return {
         "states": sent,
         "demos": len(plan.demos),
@@ -883,3 +897,94 @@ def teach_plant(
         "joint_speed_peak_fraction": float(np.max(peak / speeds)),
         "spans": [(float(stamps[a]), float(stamps[b])) for a, b in plan.demos],
     }
+
+
+# ------------------------------------------------------------------ teaching on this machine
+
+
+def _plant_process(
+    ctx: Any, transport: dict[str, Any], paths: list[HandPath] | None, options: dict[str, Any], result: Any
+) -> None:
+    try:
+        out = teach_plant(ctx, transport, paths, say=lambda _line: None, **options)
+        result.put({k: v for k, v in out.items() if k not in ("stamps", "q")} | {"ok": True})
+    except Exception as e:  # reported to the parent
+        result.put({"ok": False, "error": f"{type(e).__name__}: {e}"})
+
+
+def teach_sil(
+    ctx: Any,
+    out: str | os.PathLike[str],
+    paths: Sequence[HandPath] | None = None,
+    *,
+    transport: str = "zenoh",
+    domain: int = 0,
+    realtime: bool = True,
+    overwrite: bool = False,
+    say: Callable[[str], None] = print,
+    **settings: Any,
+) -> dict[str, Any]:
+    """Teaching on this machine: the scripted hand (:func:`teach_plant`) in a spawned process
+    publishes on ``transport`` (zenoh on loopback, or DDS), :func:`record_demos` here records the
+    bag ``out``; returns the recorder's summary plus ``plant`` (the plant's figures). The arm is the
+    context's (its config and robot); ``settings``: :class:`Teacher`'s thresholds."""
+    import multiprocessing as mp
+
+    from pipeline.sil.campaign import _endpoints
+
+    rec_opts, plant_opts = _endpoints(transport, domain)
+    n_paths = len(paths) if paths is not None else len(teaching_paths())
+    spawn = mp.get_context("spawn")
+    result = spawn.Queue()
+    proc = None
+    ready = threading.Event()
+    stop = threading.Event()
+    box: dict[str, Any] = {}
+
+    def watch() -> None:
+        ready.wait()
+        nonlocal proc
+        proc = spawn.Process(
+            target=_plant_process,
+            args=(
+                ctx,
+                plant_opts,
+                None if paths is None else list(paths),
+                {"realtime": realtime, "wait": 1.0},
+                result,
+            ),
+            daemon=True,
+        )
+        proc.start()
+        box.update(result.get())
+        proc.join(timeout=10.0)
+
+    th = threading.Thread(target=watch, daemon=True)
+    th.start()
+    from pipeline.sim.context import prepare
+
+    sc = prepare(ctx).scene
+    kin = FlangeKinematics(sc.model, sc.joint_names, sc.site_name, ctx.robot_path or "robot")
+    try:
+        summary = record_demos(
+            out,
+            rec_opts,
+            kinematics=kin,
+            demos=n_paths,
+            idle=5.0,
+            timeout=600.0,
+            overwrite=overwrite,
+            say=say,
+            stop=stop,
+            ready=lambda line: (say(line), ready.set()),
+            **settings,
+        )
+    finally:
+        ready.set()
+        th.join(timeout=60.0)
+        if proc is not None and proc.is_alive():
+            proc.terminate()
+    if box and not box.get("ok", False):
+        raise DataError(f"the teach plant failed: {box.get('error')}")
+    summary["plant"] = box
+    return summary

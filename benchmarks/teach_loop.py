@@ -1,0 +1,131 @@
+"""Teaching on this machine, the whole loop: teach -> ingest -> fit -> serve -> SIL trials.
+
+    python benchmarks/teach_loop.py OUT_DIR [--trials 40] [--transport zenoh] [--fast] [--no-inprocess]
+
+1. the scripted hand (``pipeline.sil.teach.teach_plant``, a spawned process) drags the LWR 4+
+   along the six human-like teaching reaches (``teaching_paths``) and publishes ``joint_states`` at
+   1 kHz with ``start``/``stop`` on ``teach/control``; ``record_demos`` here records them into the
+   ROS 2 bag ``OUT/taught`` (mcap storage);
+2. ``pipeline ingest OUT/taught -o OUT/demos.npz``; 3. ``pipeline fit`` (default config);
+4. a SIL lockstep campaign (``--task reach``, dynamic) with the taught model: the node in a spawned
+   process serving the model over the transport, the plant here; and the same trials in process.
+
+Writes ``OUT/teach_loop.json`` (every figure) and prints a summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--trials", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--transport", default="zenoh")
+    ap.add_argument("--fast", action="store_true", help="teach as fast as possible (not on the wall clock)")
+    ap.add_argument("--no-inprocess", action="store_true")
+    ap.add_argument("--no-sil", action="store_true")
+    a = ap.parse_args()
+    out: Path = a.out
+    out.mkdir(parents=True, exist_ok=True)
+    fig: dict = {}
+
+    from pipeline.sil.teach import teach_sil
+    from pipeline.sim.commands import load_inputs
+
+    t0 = time.perf_counter()
+    ctx0 = load_inputs()
+    bag = out / "taught"
+    summ = teach_sil(ctx0, bag, transport=a.transport, realtime=not a.fast, overwrite=True)
+    fig["teach"] = {
+        "wall_s": time.perf_counter() - t0,
+        "demos": len(summ["demos"]),
+        "samples": summ["samples"],
+        "counts": summ["counts"],
+        "plant": summ["plant"],
+        "spans": summ["demos"],
+    }
+    print(
+        f"teach: {len(summ['demos'])} demos, {summ['samples']} poses, {fig['teach']['wall_s']:.1f} s",
+        flush=True,
+    )
+
+    def cli(*args: str) -> str:
+        r = subprocess.run([sys.executable, "-m", "pipeline.cli", *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            raise SystemExit(f"pipeline {' '.join(args)} failed: {r.stderr}")
+        print(r.stdout, end="", flush=True)
+        return r.stdout
+
+    t1 = time.perf_counter()
+    fig["ingest"] = cli("ingest", str(bag), "-o", str(out / "demos.npz"))
+    fig["ingest_s"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    fig["fit"] = cli("fit", str(out / "demos.npz"), "-o", str(out / "model.json"))
+    fig["fit_s"] = time.perf_counter() - t1
+    model = json.loads((out / "model.json").read_text())
+    fig["certificate"] = model["certificate"]
+    fig["K"] = model["n_components"]
+    fig["demo_starts"] = model.get("demo_starts")
+    print(f"certificate: {model['certificate']}", flush=True)
+
+    from pipeline.avoidance.modes import AvoidanceMode
+    from pipeline.sil.campaign import SilRunner
+    from pipeline.sim.campaign import run_campaign, sample_trials
+    from pipeline.sim.commands import _reach_starts
+
+    ctx = load_inputs(model=out / "model.json", task="reach")
+    warn: list[str] = []
+    starts = _reach_starts(ctx, warn)
+    fig["reach_warnings"] = warn
+    specs = sample_trials(
+        ctx.config, a.trials, a.seed, AvoidanceMode.DYNAMIC, task="reach", model=ctx.model, starts=starts
+    )
+    if not a.no_inprocess:
+        t1 = time.perf_counter()
+        m = run_campaign(out / "run_inprocess", specs, ctx, workers=1, run_info={"task": "reach"})
+        fig["inprocess"] = {
+            "successes": m["successes"],
+            "trials": m["trials"],
+            "reached": m.get("reached"),
+            "min_clearance": m["min_clearance"],
+            "wall_s": time.perf_counter() - t1,
+            "failed": m.get("failed_trials"),
+        }
+        print(f"in process: {m['successes']}/{m['trials']} ({fig['inprocess']['wall_s']:.0f} s)", flush=True)
+    if not a.no_sil:
+        t1 = time.perf_counter()
+        runner = SilRunner(ctx, AvoidanceMode.DYNAMIC, transport=a.transport, lockstep=True)
+        m = run_campaign(out / "run_sil", specs, ctx, run_info={"task": "reach"}, runner=runner)
+        fig["sil"] = {
+            "successes": m["successes"],
+            "trials": m["trials"],
+            "reached": m.get("reached"),
+            "min_clearance": m["min_clearance"],
+            "wall_s": time.perf_counter() - t1,
+            "failed": m.get("failed_trials"),
+        }
+        print(
+            f"SIL lockstep ({a.transport}): {m['successes']}/{m['trials']} ({fig['sil']['wall_s']:.0f} s)",
+            flush=True,
+        )
+        if not a.no_inprocess:
+            same = 0
+            for s in specs:
+                j1 = json.loads((out / "run_sil" / "trials" / f"{s.index:03d}.json").read_text())
+                j2 = json.loads((out / "run_inprocess" / "trials" / f"{s.index:03d}.json").read_text())
+                same += j1["success"] == j2["success"] and j1["end"] == j2["end"]
+            fig["same_outcomes"] = same
+            print(f"same outcome in SIL and in process: {same}/{len(specs)}", flush=True)
+    (out / "teach_loop.json").write_text(json.dumps(fig, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()
