@@ -213,8 +213,8 @@ def test_teach_fit_serve_loop_over_zenoh(ctx, tmp_path: Path) -> None:  # type: 
     the taught model that give the in-process outcomes."""
     from pipeline.avoidance.modes import AvoidanceMode
     from pipeline.ingest.commands import run_ingest
-    from pipeline.seds.commands import run_fit
     from pipeline.ingest.synth import TEACH_STARTS
+    from pipeline.seds.commands import run_fit
     from pipeline.sil.campaign import SilRunner
     from pipeline.sil.teach import teach_sil
     from pipeline.sim.campaign import run_campaign, sample_trials
