@@ -206,6 +206,24 @@ def test_scripted_hand_through_the_transport_into_ingest(ctx, tmp_path: Path) ->
     np.testing.assert_allclose(starts, np.array(TEACH_STARTS[:4]), atol=0.005)
 
 
+def test_hand_paths_from_a_recording(ctx) -> None:  # type: ignore[no-untyped-def]
+    """The bundled ROS 1 demos as hand paths: six, in their timing, which the IK follows (demo 2
+    passes within 0.4 m of the shoulder, where the LWR 4+'s elbow limit leaves the IK 2 mm off:
+    refused too); a path beyond the arm's reach is refused."""
+    from pipeline.sil.teach import HandPath, demo_paths, plan_teaching
+    from pipeline.sim.context import prepare
+
+    paths = demo_paths(Path(__file__).resolve().parents[1] / "data" / "demos_ros1.bag")
+    assert len(paths) == 6 and all(1.5 < p.t[-1] < 5.0 for p in paths)
+    prep = prepare(ctx)
+    far = HandPath(np.array([0.0, 1.0]), np.array([[1.2, 0.0, 0.3], [0.55, 0.0, 0.18]]))
+    with pytest.raises(DataError, match="out of the arm's reach"):
+        plan_teaching(prep.scene, prep.q_home, [far])
+    plan = plan_teaching(prep.scene, prep.q_home, [paths[0], paths[3]], pause=1.0)
+    assert len(plan.demos) == 2 and plan.residual.max() < 1e-6
+    assert [c for _, c in plan.events] == ["start", "stop", "start", "stop"]
+
+
 @pytest.mark.slow
 def test_teach_fit_serve_loop_over_zenoh(ctx, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     """The whole loop on loopback: the scripted hand in another process over zenoh (wall clock),

@@ -48,6 +48,7 @@ import itertools
 import json
 import math
 import os
+import queue
 import shutil
 import tempfile
 import threading
@@ -631,8 +632,12 @@ def teaching_paths(
     six starts) to ``target`` (default (0.55, 0, 0.18) m), without tracking noise unless asked."""
     from pipeline.ingest import synth
 
-    st = tuple(tuple(float(v) for v in s) for s in (starts if starts is not None else synth.TEACH_STARTS))
-    tg = tuple(float(v) for v in (target if target is not None else synth.DEFAULT_TARGET))
+    st = tuple(
+        (float(s[0]), float(s[1]), float(s[2]))
+        for s in (starts if starts is not None else synth.TEACH_STARTS)
+    )
+    g = target if target is not None else synth.DEFAULT_TARGET
+    tg = (float(g[0]), float(g[1]), float(g[2]))
     reaches = synth.teaching_demos(
         st,
         tg,
@@ -654,7 +659,7 @@ def demo_paths(
     from pipeline.ingest.process import drop_nonincreasing, split_at_gaps
     from pipeline.ingest.sources import read_source
 
-    out = []
+    out: list[HandPath] = []
     for s in read_source(str(source), topic, None):
         keep = drop_nonincreasing(s.t).keep
         t, x = s.t[keep], s.x[keep]
@@ -846,8 +851,7 @@ def teach_plant(
         f"{np.max(peak / speeds) * 100:.0f} % of the limit"
     )
     own = isinstance(transport, dict)
-    tr = open_transport(**transport) if own else transport
-    assert isinstance(tr, Transport)
+    tr = open_transport(**transport) if isinstance(transport, dict) else transport
     try:
         pub = tr.publisher(JOINT_STATES, JOINT_STATE_T, depth=1000)
         cpub = tr.publisher(CONTROL, CONTROL_T)
@@ -956,8 +960,19 @@ def teach_sil(
             daemon=True,
         )
         proc.start()
-        box.update(result.get())
+        while True:
+            try:
+                box.update(result.get(timeout=0.5))
+                break
+            except queue.Empty:
+                if not proc.is_alive():
+                    box.update({"ok": False, "error": f"the teach plant exited with code {proc.exitcode}"})
+                    break
         proc.join(timeout=10.0)
+
+    def on_ready(line: str) -> None:
+        say(line)
+        ready.set()
 
     th = threading.Thread(target=watch, daemon=True)
     th.start()
@@ -976,7 +991,7 @@ def teach_sil(
             overwrite=overwrite,
             say=say,
             stop=stop,
-            ready=lambda line: (say(line), ready.set()),
+            ready=on_ready,
             **settings,
         )
     finally:
