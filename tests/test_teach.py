@@ -219,6 +219,8 @@ def test_hand_paths_from_a_recording(ctx) -> None:  # type: ignore[no-untyped-de
     far = HandPath(np.array([0.0, 1.0]), np.array([[1.2, 0.0, 0.3], [0.55, 0.0, 0.18]]))
     with pytest.raises(DataError, match="out of the arm's reach"):
         plan_teaching(prep.scene, prep.q_home, [far])
+    with pytest.raises(DataError, match="hand path 1: the arm cannot follow"):
+        plan_teaching(prep.scene, prep.q_home, [paths[1]])
     plan = plan_teaching(prep.scene, prep.q_home, [paths[0], paths[3]], pause=1.0)
     assert len(plan.demos) == 2 and plan.residual.max() < 1e-6
     assert [c for _, c in plan.events] == ["start", "stop", "start", "stop"]
