@@ -258,3 +258,36 @@ def test_teach_fit_serve_loop_over_zenoh(ctx, tmp_path: Path) -> None:  # type: 
         ref = simulate_trial(s, c2)
         assert head["success"] == ref.summary["success"] and head["end"] == ref.summary["end"]
     assert metrics["successes"] >= 2
+
+
+def test_a_driver_with_more_joints_and_no_velocities(kin) -> None:  # type: ignore[no-untyped-def]
+    """A Panda-like driver: the arm's joints shuffled among two finger joints, no velocities; the
+    recorder picks the arm's joints by name (the node's strict decoder would drop them all)."""
+    from pipeline.runtime.messages import JOINT_STATE, serialize, stamp_to_time, typestore
+
+    T = typestore().types
+    names = ["finger_1", *reversed(kin.joints), "finger_2"]
+    t, Q = _motion_script([(1.0, 0.4, 0.0)])
+    teacher = Teacher(kin)
+    bus = MemoryTransport(domain=43)
+    teacher.attach(MemoryTransport(domain=43))
+    pub = bus.publisher("joint_states", JOINT_STATE)
+    for k in range(len(t)):
+        sec, ns = stamp_to_time(float(t[k]))
+        msg = T[JOINT_STATE](
+            header=T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=ns), frame_id=""
+            ),
+            name=names,
+            position=np.array([0.01, *Q[k][::-1], 0.02]),
+            velocity=np.zeros(0),
+            effort=np.zeros(0),
+        )
+        pub.publish(serialize(msg, JOINT_STATE))
+    teacher.detach()
+    assert teacher.counts["states"] == teacher.counts["states.subset"] == len(t)
+    (demo,) = teacher.finish()
+    idx = np.round((demo.t - T0) / DT).astype(int)
+    np.testing.assert_allclose(
+        demo.x, _fk_positions(kin.model, kin.joints, kin.site_name, Q[idx]), rtol=0, atol=1e-12
+    )

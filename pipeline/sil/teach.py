@@ -260,15 +260,21 @@ class Teacher:
     # ----------------------------------------------------------------- input
 
     def attach(self, transport: Transport) -> None:
-        """Subscribe to ``joint_states`` and ``teach/control`` on ``transport`` (malformed
-        messages are counted per reason in :attr:`counts` and dropped)."""
+        """Subscribe to ``joint_states`` and ``teach/control`` on ``transport``. A joint state may
+        name more joints than the arm's (a gripper's) in any order and may lack velocities; the
+        arm's joints are picked by name. Malformed messages are counted per reason in
+        :attr:`counts` and dropped."""
 
         def on_state(rx: Received) -> None:
             try:
                 state = decode_joint_state(rx.payload, self.joints)
             except MessageError as e:
-                self.counts[f"dropped.{e.reason}"] += 1
-                return
+                state = None
+                if e.reason in ("wrong_names", "wrong_length"):
+                    state = self._subset(rx.payload)
+                if state is None:
+                    self.counts[f"dropped.{e.reason}"] += 1
+                    return
             self.joint_state(state)
 
         def on_control(rx: Received) -> None:
@@ -283,6 +289,27 @@ class Teacher:
 
         self._subs.append(transport.subscribe(JOINT_STATES, JOINT_STATE_T, on_state, depth=1000))
         self._subs.append(transport.subscribe(CONTROL, CONTROL_T, on_control))
+
+    def _subset(self, payload: bytes) -> JointState | None:
+        """A driver's joint state that names more joints than the arm's (a gripper's fingers) or
+        carries no velocities: the arm's joints picked by name (velocity zero when absent)."""
+        from pipeline.runtime.messages import deserialize, time_to_stamp
+
+        try:
+            msg = deserialize(payload, JOINT_STATE_T)
+            names = list(msg.name)
+            pos = np.asarray(msg.position, dtype=float)
+            vel = np.asarray(msg.velocity, dtype=float)
+            if len(pos) != len(names) or len(set(names)) != len(names):
+                return None
+            idx = [names.index(j) for j in self.joints]
+            v = vel[idx] if len(vel) == len(names) else np.zeros(len(idx))
+            self.counts["states.subset"] += 1
+            return JointState(
+                time_to_stamp(int(msg.header.stamp.sec), int(msg.header.stamp.nanosec)), pos[idx], v
+            )
+        except (MessageError, ValueError):
+            return None
 
     def detach(self) -> None:
         """Close the subscriptions of :meth:`attach`."""
