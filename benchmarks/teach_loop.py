@@ -32,8 +32,12 @@ def main() -> None:
     ap.add_argument("--fast", action="store_true", help="teach as fast as possible (not on the wall clock)")
     ap.add_argument("--no-inprocess", action="store_true")
     ap.add_argument("--no-sil", action="store_true")
+    ap.add_argument("--plot-only", action="store_true", help="only redraw OUT/teach_loop.png from OUT")
     a = ap.parse_args()
     out: Path = a.out
+    if a.plot_only:
+        plot(out)
+        return
     out.mkdir(parents=True, exist_ok=True)
     fig: dict = {}
 
@@ -125,6 +129,69 @@ def main() -> None:
             fig["same_outcomes"] = same
             print(f"same outcome in SIL and in process: {same}/{len(specs)}", flush=True)
     (out / "teach_loop.json").write_text(json.dumps(fig, indent=1, default=str))
+    plot(out)
+
+
+def plot(out: Path) -> None:
+    """``OUT/teach_loop.png``: the taught flange demos (from the bag, through ingest's reader), the
+    fitted model's rollouts from their starts, and the SIL trials' executed flange paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from pipeline.ingest.demos import load_demos
+    from pipeline.seds.model import SedsModel
+
+    demos = load_demos(out / "demos.npz")
+    model = SedsModel.load(out / "model.json")
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.2))
+    runs = sorted((out / "run_sil" / "trials").glob("*.npz"))
+    for ax, (i, j, lab) in zip(axes, [(0, 1, "y [m]"), (0, 2, "z [m]")], strict=True):
+        for k, (_, x, _) in enumerate(demos.split()):
+            ax.plot(
+                x[:, i],
+                x[:, j],
+                color="tab:blue",
+                lw=2.0,
+                label="taught demos (bag -> ingest)" if k == 0 else None,
+            )
+        for k, r in enumerate(runs):
+            with np.load(r) as z:
+                ee = z["ee"]
+            head = json.loads(r.with_suffix(".json").read_text())
+            ax.plot(
+                ee[:, i],
+                ee[:, j],
+                color="tab:green" if head["success"] else "tab:red",
+                lw=0.6,
+                alpha=0.5,
+                label="SIL reach trials (executed flange)" if k == 0 else None,
+            )
+        if model is not None:
+            from pipeline.sim.reach import nominal_paths
+
+            P = nominal_paths(model, np.array([x[0] for _, x, _ in demos.split()]), max_speed=0.3)
+            for k in range(P.shape[1]):
+                ax.plot(
+                    P[:, k, i], P[:, k, j], "k--", lw=1.0, label="fitted SEDS rollouts" if k == 0 else None
+                )
+        ax.plot(*demos.attractor[[i, j]], "k*", ms=14)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel(lab)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    f = json.loads((out / "teach_loop.json").read_text()) if (out / "teach_loop.json").exists() else {}
+    sil, inp = f.get("sil", {}), f.get("inprocess", {})
+    fig.suptitle(
+        f"teach -> ingest -> fit -> SIL: {f.get('teach', {}).get('demos')} demos recorded from joint_states, "
+        f"K = {f.get('K')}; SIL lockstep {sil.get('successes')}/{sil.get('trials')}, in process "
+        f"{inp.get('successes')}/{inp.get('trials')}"
+    )
+    fig.tight_layout()
+    fig.savefig(out / "teach_loop.png", dpi=110)
 
 
 if __name__ == "__main__":
