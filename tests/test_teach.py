@@ -291,3 +291,37 @@ def test_a_driver_with_more_joints_and_no_velocities(kin) -> None:  # type: igno
     np.testing.assert_allclose(
         demo.x, _fk_positions(kin.model, kin.joints, kin.site_name, Q[idx]), rtol=0, atol=1e-12
     )
+
+
+def test_record_demos_is_what_pipeline_teach_runs(ctx, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """``record_demos`` (the proposed ``pipeline teach -o BAG``) against the scripted hand in a
+    thread: it stops after the demos asked for, says one line per demo and writes the bag."""
+    import threading
+
+    from pipeline.sil.teach import record_demos
+
+    lines: list[str] = []
+    plant: list[threading.Thread] = []
+
+    def start_plant(line: str) -> None:
+        lines.append(line)
+        th = threading.Thread(
+            target=teach_plant,
+            args=(ctx, {"kind": "memory", "domain": 44}, teaching_paths()[2:4]),
+            kwargs={"realtime": False, "say": lambda _: None},
+        )
+        th.start()
+        plant.append(th)
+
+    summary = record_demos(
+        tmp_path / "bag", {"kind": "memory", "domain": 44}, demos=2, idle=5.0, timeout=120.0,
+        say=lines.append, ready=start_plant,
+    )  # fmt: skip
+    plant[0].join(timeout=60)
+    assert len(summary["demos"]) == 2 and summary["controlled"]
+    assert lines[0].startswith("teach ready: transport memory")
+    assert sum(ln.startswith("demo ") for ln in lines) == 2 and lines[-1].startswith(
+        f"wrote {tmp_path / 'bag'}"
+    )
+    (stream,) = read_source(str(tmp_path / "bag"), None, None)
+    assert len(split_at_gaps(stream.t, 0.5)) == 2

@@ -266,6 +266,7 @@ class Teacher:
         :attr:`counts` and dropped."""
 
         def on_state(rx: Received) -> None:
+            state: JointState | None
             try:
                 state = decode_joint_state(rx.payload, self.joints)
             except MessageError as e:
@@ -656,7 +657,10 @@ def teaching_paths(
 ) -> list[HandPath]:
     """Human-like teaching reaches (:func:`pipeline.ingest.synth.teaching_demos`: curved, from above,
     minimum-jerk timing, 0.35-0.65 m/s peak) from each of ``starts`` (default: the bundled demos'
-    six starts) to ``target`` (default (0.55, 0, 0.18) m), without tracking noise unless asked."""
+    six starts) to ``target`` (default (0.55, 0, 0.18) m), without tracking noise unless asked.
+    One random stream over the starts in order (``seed``): a subset's paths are not the full set's
+    (``teaching_paths()[2:4]`` are); a drawn bow may pass too near the shoulder for the arm, which
+    :func:`plan_teaching` refuses, naming the path."""
     from pipeline.ingest import synth
 
     st = tuple(
