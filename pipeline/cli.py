@@ -465,6 +465,21 @@ def plant(
     live: Annotated[
         int | None, typer.Option("--live", min=0, max=65535, help="Serve a Foxglove live view on this port.")
     ] = None,
+    teach: Annotated[
+        bool,
+        typer.Option(
+            "--teach", help="Instead of trials: a scripted hand moves the arm (for `pipeline teach`)."
+        ),
+    ] = False,
+    paths: Annotated[
+        str | None,
+        typer.Option(
+            "--paths", help="--teach: hand paths from a recording ingest reads (default: generated reaches)."
+        ),
+    ] = None,
+    fast: Annotated[
+        bool, typer.Option("--fast", help="--teach: as fast as possible, not on the wall clock.")
+    ] = False,
 ) -> None:
     """The simulated arm, table, boxes and tracker as a robot driver on the node's topics (real time)."""
     import signal
@@ -478,6 +493,13 @@ def plant(
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if teach:
+        from pipeline.sil.teach import demo_paths, teach_plant
+
+        hand = demo_paths(paths) if paths else None
+        figures = teach_plant(ctx, opts, hand, realtime=not fast, wait=1.0, say=_ready, stop=stop)
+        _emit(f"plant: {figures['states']} joint states of the scripted hand sent")
+        return
     ok = n = 0
     for s in run_plant(ctx, opts, trials=trials, seed=seed, preset=preset, live=live, say=_ready, stop=stop):
         n += 1
@@ -489,6 +511,59 @@ def plant(
             f"joint state -> command {lat.get('p50', float('nan')):.0f} µs median"
         )
     _emit(f"plant: {ok}/{n} trials without contact")
+
+
+@command
+def teach(
+    out: Annotated[Path, typer.Option("-o", "--out", help="ROS 2 bag folder (mcap storage) to write.")],
+    config: DodgeConfigOpt = None,
+    robot: Annotated[
+        str | None, typer.Option("--robot", help="Arm: lwr4, iiwa14, panda or an MJCF file.")
+    ] = None,
+    transport: TransportOpt = Transport.zenoh,
+    namespace: NamespaceOpt = "",
+    domain: DomainOpt = 0,
+    listen: Annotated[list[str] | None, typer.Option("--listen", help="Zenoh endpoint to listen on.")] = None,
+    connect: Annotated[
+        list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to.")
+    ] = None,
+    demos: Annotated[
+        int | None, typer.Option("--demos", min=1, help="Stop after this many demonstrations.")
+    ] = None,
+    idle: Annotated[
+        float | None, typer.Option("--idle", min=0.1, help="Stop when no joint state came for this long [s].")
+    ] = None,
+    timeout: Annotated[
+        float | None, typer.Option("--timeout", min=0.1, help="Stop after this long [s].")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing bag.")] = False,
+) -> None:
+    """Record kinesthetic demonstrations from `joint_states` (forward kinematics -> flange poses) into a bag."""
+    import signal
+    import threading
+
+    from pipeline.sil.teach import record_demos
+
+    opts = _transport_options(transport, namespace, domain, listen, connect, "listen")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    summary = record_demos(
+        out,
+        opts,
+        config=config,
+        robot=robot,
+        demos=demos,
+        idle=idle,
+        timeout=timeout,
+        overwrite=force,
+        say=_ready,
+        stop=stop,
+        ready=_ready,
+    )
+    _emit(
+        f"wrote {out}: {len(summary.get('demos', []))} demonstrations (read it with `pipeline ingest {out}`)"
+    )
 
 
 @command
