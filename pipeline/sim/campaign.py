@@ -30,6 +30,7 @@ from pipeline.sim.backends import Backend, LocalBackend, make_backend, run_trial
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.reach import sample_reach
 from pipeline.sim.spec import BoxLaunch, TrialSpec
+from pipeline.sim.thrown import sample_thrown_hold
 from pipeline.sim.trial import TrialContext, TrialResult, prepare, simulate_trial
 
 __all__ = [
@@ -61,6 +62,8 @@ def sample_trials(
     task: str = "hold",
     model: Any = None,
     starts: Any = None,
+    arm_points: Any = None,
+    notes: list[str] | None = None,
 ) -> list[TrialSpec]:
     """``n`` scenarios from the config's scenario (or ``preset``); trial ``i`` depends only on
     ``(config, seed, i)`` (and the model for ``task="reach"``), so every mode and every campaign
@@ -69,19 +72,36 @@ def sample_trials(
     ``task="reach"``: the arm starts at one of ``model``'s demo starts and reaches while the box
     crosses its nominal path (:func:`pipeline.sim.reach.sample_reach`; ``model`` a
     :class:`~pipeline.seds.model.SedsModel` recording ``demo_starts``; ``starts`` (M, 3) a subset of
-    them to draw from, e.g. the ones the arm can reach)."""
+    them to draw from, e.g. the ones the arm can reach).
+
+    A thrown ball (``scenario.object = "ball"``, :mod:`pipeline.sim.thrown`): ``arm_points`` the
+    candidate meeting points on the arm (:func:`pipeline.sim.thrown.arm_meeting_points`; None: the
+    flange). ``notes``: lines about the sampling (e.g. reach trials whose meeting point could not
+    be placed where the object can reach) are appended to it."""
     avoidance = AvoidanceMode.parse(avoidance)  # refuses an unknown mode, listing the valid ones
     if task not in TASKS:
         raise ConfigError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
     if task == "reach":
         if model is None:
             raise ConfigError("the reach task needs the model (its demo starts and nominal paths)")
-        plans = sample_reach(config, model, n, seed, preset, starts)
+        plans = sample_reach(config, model, n, seed, preset, starts, notes=notes)
         return [
             TrialSpec(index=i, seed=seed, avoidance=avoidance, preset=preset or "paper", task="reach", **p)
             for i, p in enumerate(plans)
         ]
     sc = config.preset(preset)
+    if sc.object == "ball":
+        target = np.asarray(model.attractor if model is not None else (0.55, 0.0, 0.18), float)
+        return [
+            TrialSpec(
+                index=i,
+                seed=seed,
+                avoidance=avoidance,
+                preset=preset or "paper",
+                **sample_thrown_hold(config, sc, seed, i, arm_points, target, config.physics.timestep),
+            )
+            for i in range(n)
+        ]
     out = []
     for i in range(n):
         rng = np.random.default_rng(np.random.SeedSequence([seed, i]))
@@ -263,9 +283,20 @@ def iter_specs(
     task: str = "hold",
     model: Any = None,
     starts: Any = None,
+    arm_points: Any = None,
+    notes: list[str] | None = None,
 ) -> dict[str, list[TrialSpec]]:
-    """The same sampled scenarios for each mode."""
+    """The same sampled scenarios for each mode (arguments of :func:`sample_trials`)."""
     base = sample_trials(
-        config, n, seed, AvoidanceMode.DYNAMIC, preset, task=task, model=model, starts=starts
+        config,
+        n,
+        seed,
+        AvoidanceMode.DYNAMIC,
+        preset,
+        task=task,
+        model=model,
+        starts=starts,
+        arm_points=arm_points,
+        notes=notes,
     )
     return {m: [s.with_mode(m) for s in base] for m in modes}

@@ -16,6 +16,7 @@ from pipeline.config import bounded, check_bounds, require
 
 __all__ = [
     "AvoidanceConfig",
+    "BallConfig",
     "BoxConfig",
     "ControlConfig",
     "DodgeConfig",
@@ -25,6 +26,7 @@ __all__ = [
     "RobotConfig",
     "Scenario",
     "SensingConfig",
+    "ThreatConfig",
 ]
 
 
@@ -48,6 +50,15 @@ class Scenario:
     at most ``max_duration``; ``side``: launch from ``both`` sides, only ``left`` (+y) or ``right``.
     ``boxes``: boxes per trial (1 or 2); each further box is sampled like the first, from either
     side whatever ``side`` says, launched ``box_delay`` [s] (a range) after the first.
+
+    Thrown objects (``object = "ball"``, the ``thrown`` preset; :mod:`pipeline.sim.thrown`): the
+    ball (``[ball]``) flies a ballistic arc through a meeting point, ``speed`` [m/s] is its speed
+    there, its direction there is within ``heading_spread_deg`` of ±y in the table plane and
+    ``elevation_deg`` [deg] (a range; negative: descending) above it, ``distance`` [m] the
+    horizontal distance from its launch point, ``spin_deg`` its spin about the vertical;
+    ``duration`` [s] the time the trial runs at least past the meeting; ``meet``: the meeting
+    point is the flange (``"flange"``) or a point on any moving link (``"arm"``, at the home
+    posture; the reach task: a point of the nominal flange path).
     """
 
     speed: tuple[float, float] = (0.6, 1.5)
@@ -60,9 +71,19 @@ class Scenario:
     side: str = "both"
     boxes: int = 1
     box_delay: tuple[float, float] = (0.0, 0.3)
+    object: str = "box"
+    elevation_deg: tuple[float, float] = bounded((-30.0, 10.0), ge=-80, le=80, unit="deg")
+    meet: str = "flange"
 
     def __post_init__(self) -> None:
         check_bounds(self, "scenario")
+        require(self.object in ("box", "ball"), f"scenario.object must be box or ball, got {self.object!r}")
+        require(self.meet in ("flange", "arm"), f"scenario.meet must be flange or arm, got {self.meet!r}")
+        require(
+            self.elevation_deg[0] <= self.elevation_deg[1],
+            f"scenario.elevation_deg must be [low, high], got {list(self.elevation_deg)}",
+        )
+        require(self.object == "box" or self.boxes == 1, "scenario.object = 'ball' throws one ball (boxes = 1)")
         require(self.boxes in (1, 2), f"scenario.boxes must be 1 or 2, got {self.boxes}")
         _range("scenario.box_delay", self.box_delay)
         _range("scenario.speed", self.speed)
@@ -87,6 +108,18 @@ class Presets:
 
     hard: Scenario = Scenario(speed=(1.0, 2.5), spin_deg=(60.0, 240.0))
     two_boxes: Scenario = Scenario(boxes=2)
+    thrown: Scenario = Scenario(
+        object="ball",
+        speed=(2.0, 6.0),
+        spin_deg=(0.0, 360.0),
+        distance=(1.0, 1.5),
+        aim_offset=(0.0, 0.0),
+        heading_spread_deg=35.0,
+        duration=(0.3, 0.5),
+        max_duration=2.5,
+        elevation_deg=(-30.0, 10.0),
+        meet="arm",
+    )
 
 
 @dataclass(frozen=True)
@@ -132,6 +165,35 @@ class BoxConfig:
 
     def __post_init__(self) -> None:
         check_bounds(self, "box")
+
+
+@dataclass(frozen=True)
+class BallConfig:
+    """The thrown ball (``scenario.object = "ball"``): ``radius`` [m], ``mass`` [kg], ``eta`` the
+    safety factor of its spherical Γ envelope (half axes ``eta * radius``, powers 2, reference at
+    its centre: the ellipsoid of the ball's own cloud), sliding ``friction`` against the table."""
+
+    radius: float = bounded(0.04, gt=0, le=0.3, unit="m")
+    mass: float = bounded(0.15, gt=0, finite=True, unit="kg")
+    eta: float = bounded(2.5, ge=1, finite=True)
+    friction: float = bounded(0.3, ge=0, le=2)
+
+    def __post_init__(self) -> None:
+        check_bounds(self, "ball")
+
+
+@dataclass(frozen=True)
+class ThreatConfig:
+    """The counterfactual threat and the physical limit of a dodge (:mod:`pipeline.sim.threat`):
+    ``margin`` [m] the nominal arm counts as hit when a moving link comes this close to an object
+    (0: contact); ``joint_accel_deg`` [deg/s²] the joint acceleration bound of the limit's
+    stopping-time bound (every joint)."""
+
+    margin: float = bounded(0.0, ge=0, le=0.2, unit="m")
+    joint_accel_deg: float = bounded(1500.0, gt=0, finite=True, unit="deg/s²")
+
+    def __post_init__(self) -> None:
+        check_bounds(self, "threat")
 
 
 @dataclass(frozen=True)
@@ -324,6 +386,8 @@ class DodgeConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     reach: ReachConfig = field(default_factory=ReachConfig)
+    ball: BallConfig = field(default_factory=BallConfig)
+    threat: ThreatConfig = field(default_factory=ThreatConfig)
 
     def __post_init__(self) -> None:
         steps = 1.0 / (self.control.rate * self.physics.timestep)

@@ -226,6 +226,7 @@ class Prepared:
     scale_after: bool
     geom_link: tuple[str, ...] = ()
     posture_index: int = -1
+    ball_radius: float | None = None
 
     def tick_buffers(self, mode: AvoidanceMode, boxes: np.ndarray, n_points: int) -> TickBuffers:
         """Fresh :class:`~pipeline.sim.control.tick.TickBuffers` of a trial in ``mode``: the box
@@ -341,8 +342,9 @@ def _control_params(
     )
 
 
-def _build_scene(ctx: TrialContext, n_boxes: int = 1) -> Any:
-    """The trial scene of ``ctx``'s robot, box and physics settings with ``n_boxes`` boxes."""
+def _build_scene(ctx: TrialContext, n_boxes: int = 1, ball: bool = False) -> Any:
+    """The trial scene of ``ctx``'s robot, box and physics settings with ``n_boxes`` boxes (``ball``:
+    the first object is the ``[ball]`` instead)."""
     cfg, rc = ctx.config, ctx.config.robot
     assert rc.joints is not None and rc.site is not None
     return build_scene(
@@ -357,6 +359,34 @@ def _build_scene(ctx: TrialContext, n_boxes: int = 1) -> Any:
         friction=cfg.box.friction,
         timestep=cfg.physics.timestep,
         n_boxes=n_boxes,
+        ball=(cfg.ball.radius, cfg.ball.mass, cfg.ball.friction) if ball else None,
+    )
+
+
+def _with_ball(prep: Prepared, ctx: TrialContext) -> Prepared:
+    """``prep`` with the thrown ball as its object (:mod:`pipeline.sim.thrown`): the scene with the
+    ball instead of the box (every robot id stays) and the ball's envelope in every mode's
+    parameters and obstacle rows: a sphere of half axes ``[ball] eta * radius``, powers 2,
+    reference at its centre (the ellipsoid fitted to a ball's cloud is that sphere)."""
+    cfg = ctx.config
+    r = cfg.ball.radius
+    scene = _build_scene(ctx, 1, ball=True)
+    ball = _obstacle(cfg.ball.eta, (r, r, r), (2.0, 2.0, 2.0), (0.0, 0.0, 0.0), cfg)
+    controls = {
+        m: dataclasses.replace(cp, box=ball, box_quat=(1.0, 0.0, 0.0, 0.0)) for m, cp in prep.controls.items()
+    }
+    c0 = next(iter(controls.values()))
+    rows = pack_rows(c0)
+    arm_rows = np.ascontiguousarray(np.vstack([rows[:1], prep.arm_rows[1:]]))
+    return dataclasses.replace(
+        prep,
+        scene=scene,
+        controls=controls,
+        params={m: pack_params(cp) for m, cp in controls.items()},
+        rows=rows,
+        arm_rows=arm_rows,
+        envelope=BoxEnvelope((r, r, r), (2.0, 2.0, 2.0), (0.0, 0.0, 0.0), reference="centre"),
+        ball_radius=float(r),
     )
 
 
@@ -371,12 +401,21 @@ def _with_boxes(prep: Prepared, ctx: TrialContext, n_boxes: int) -> Prepared:
 
 
 def prepare(
-    ctx: TrialContext, modes: Iterable[AvoidanceMode | str] = tuple(AvoidanceMode), n_boxes: int = 1
+    ctx: TrialContext,
+    modes: Iterable[AvoidanceMode | str] = tuple(AvoidanceMode),
+    n_boxes: int = 1,
+    ball: bool = False,
 ) -> Prepared:
     """Build (or fetch from the per-process cache) the scene and packed controller inputs, and
     compile (or load) the trial loop's kernels once per process. ``n_boxes`` > 1: the scene with
-    that many boxes (the rest shared with the one-box entry)."""
+    that many boxes (the rest shared with the one-box entry); ``ball``: the thrown ball instead of
+    the box (:func:`_with_ball`)."""
     key = ctx.key()
+    if ball:
+        kb = f"{key}/ball"
+        if kb not in _CACHE:
+            _CACHE[kb] = _with_ball(prepare(ctx, modes), ctx)
+        return _CACHE[kb]
     if n_boxes > 1:
         kb = f"{key}/{n_boxes}"
         if kb not in _CACHE:

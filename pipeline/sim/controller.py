@@ -23,6 +23,7 @@ One tick of :meth:`Controller.command` for a :class:`~pipeline.controller.api.Jo
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from typing import Any
@@ -37,7 +38,7 @@ from pipeline.sim.control import B_LEN, O_AT
 from pipeline.sim.control.layout import B_AT
 from pipeline.sim.control.tick import arm_tick, boxes_tick
 from pipeline.sim.scene import advance_reference
-from pipeline.sim.tracking import BoxTracker, TrackerConfig, predict_state
+from pipeline.sim.tracking import BoxTracker, TrackerConfig, predict_motion, predict_state
 from pipeline.sim.wholearm import WI_SLACK
 
 __all__ = ["Controller", "ObstacleFilter", "RestDetector", "chain_index", "tracker_config"]
@@ -77,6 +78,7 @@ class ObstacleFilter:
     _ORDER = np.array([0, 1, 2, 6, 7, 8, 9, 3, 4, 5, 10, 11, 12])
 
     def __init__(self, config: TrackerConfig) -> None:
+        self.config = config
         self._kf = BoxTracker(config)
         self.state = np.zeros(B_LEN)
         self.state[B_AT.q] = 1.0
@@ -177,9 +179,12 @@ class Controller:
             raise DataError(f"obstacle names must be unique, got {list(self._names)}")
         self._predict = bool(sensing.predict)
         tc = tracker_config(sensing)
+        ball = getattr(prep, "ball_radius", None)
+        # a thrown ball (the first object): the filter's motion model knows gravity in flight
+        self._ground = [math.nan if ball is None or k > 0 else float(ball) for k in range(len(self._names))]
         self._tracked = [
             _Tracked(
-                tc,
+                tc if math.isnan(self._ground[k]) else dataclasses.replace(tc, ground_height=self._ground[k]),
                 RestDetector(
                     sensing.rest_window,
                     sensing.rest_tolerance,
@@ -187,7 +192,7 @@ class Controller:
                     sensing.rest_min_span,
                 ),
             )
-            for _ in self._names
+            for k in range(len(self._names))
         ]
         self.estimates = np.zeros((len(self._names), B_LEN))
         self._pts = [int(b) for b in prep.points]
@@ -275,7 +280,7 @@ class Controller:
         """Whether obstacle ``k`` has been seen (a frame fused)."""
         return math.isfinite(self._tracked[k].stamp)
 
-    def _estimate(self, t: float, tr: _Tracked) -> np.ndarray:
+    def _estimate(self, t: float, tr: _Tracked, ground: float = math.nan) -> np.ndarray:
         if tr.truth or not math.isfinite(tr.stamp):
             return tr.state
         f = tr.filter
@@ -287,7 +292,11 @@ class Controller:
             s[B_AT.w : B_AT.w + 3] = 0.0
             return s
         if self._predict:
-            predict_state(f.state, t - f.time, tr.predicted)
+            if math.isnan(ground):
+                predict_state(f.state, t - f.time, tr.predicted)
+            else:
+                cfg = tr.filter.config
+                predict_motion(f.state, t - f.time, ground, cfg.flight_margin, cfg.slide_decel, tr.predicted)
             return tr.predicted
         return f.state
 
@@ -299,7 +308,7 @@ class Controller:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         for k, tr in enumerate(self._tracked):
-            self.estimates[k] = self._estimate(t, tr)
+            self.estimates[k] = self._estimate(t, tr, self._ground[k])
         mujoco.mj_jacSite(m, d, self._J, None, self._site)
         for c in range(self._Xc.shape[0]):
             b = self._pts[c]

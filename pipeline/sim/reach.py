@@ -52,6 +52,7 @@ __all__ = [
     "choose_heading",
     "choose_meeting",
     "demo_starts",
+    "meeting_qualifies",
     "nominal_paths",
     "reach_nominal",
     "reachable_starts",
@@ -139,24 +140,53 @@ def choose_meeting(
 ) -> int:
     """Index of the meeting point on ``path`` (T, 3): uniform in arc length over the samples whose
     arc-length fraction is in ``fraction``, farther than ``tol`` [m] from ``target`` (the arm is
-    still on its way) and at most ``z_max`` [m] high (none that low: the lowest of them)."""
+    still on its way) and at most ``z_max`` [m] high (none that low: the lowest of them, which
+    :func:`meeting_qualifies` reports)."""
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
-    L = arc[-1]
-    if L <= 0:
+    part, ok = _meeting_part(path, fraction, z_max, target, tol)
+    if part is None:
         return len(path) - 1
-    frac = arc / L
-    away = np.ones(len(path), bool) if target is None else np.linalg.norm(path - target, axis=1) > tol
-    part = np.flatnonzero((frac >= fraction[0]) & (frac <= fraction[1]) & away)
-    if part.size == 0:
-        part = np.array([len(path) - 1])
-    ok = part[path[part, 2] <= z_max]
     if ok.size == 0:
         return int(part[np.argmin(path[part, 2])])
     w = np.concatenate([[0.0], seg])[ok]  # length of path that ends at each sample
     if w.sum() <= 0:
         return int(ok[rng.integers(ok.size)])
     return int(rng.choice(ok, p=w / w.sum()))
+
+
+def _meeting_part(
+    path: np.ndarray,
+    fraction: tuple[float, float],
+    z_max: float,
+    target: np.ndarray | None,
+    tol: float,
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The samples of :func:`choose_meeting`'s part of ``path`` and those of them at most ``z_max``
+    high (None, empty: a path of no length)."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    L = arc[-1]
+    if L <= 0:
+        return None, np.zeros(0, dtype=np.int64)
+    frac = arc / L
+    away = np.ones(len(path), bool) if target is None else np.linalg.norm(path - target, axis=1) > tol
+    part = np.flatnonzero((frac >= fraction[0]) & (frac <= fraction[1]) & away)
+    if part.size == 0:
+        part = np.array([len(path) - 1])
+    return part, part[path[part, 2] <= z_max]
+
+
+def meeting_qualifies(
+    path: np.ndarray,
+    fraction: tuple[float, float],
+    z_max: float,
+    target: np.ndarray | None = None,
+    tol: float = 0.0,
+) -> bool:
+    """Whether :func:`choose_meeting` finds a point the object can reach (at most ``z_max`` high on
+    the drawn part of ``path``); False: it falls back to the part's lowest point."""
+    part, ok = _meeting_part(path, fraction, z_max, target, tol)
+    return part is not None and ok.size > 0
 
 
 def _line_distance(point: np.ndarray, u: np.ndarray, q: np.ndarray) -> float:
@@ -214,11 +244,47 @@ def _offset(rng: np.random.Generator, radius: float, d: int) -> np.ndarray:
     return v * radius * rng.random() ** (1.0 / d)
 
 
+def _reach_z_max(cfg: DodgeConfig, sc: Scenario) -> float:
+    """How high [m] the scenario's object can meet the flange: a sliding box its top plus
+    ``reach.meet_height``, a thrown ball anywhere."""
+    return math.inf if sc.object == "ball" else cfg.box.size[2] + cfg.reach.meet_height
+
+
+def _ball_plan(
+    rng: np.random.Generator, cfg: DodgeConfig, sc: Scenario, path: np.ndarray, target: np.ndarray
+) -> dict[str, Any]:
+    """The meeting point on the nominal ``path`` and the throw through it (:mod:`pipeline.sim.thrown`),
+    launched at ``t_meet − T`` (at most the meeting time: the flight is shortened to it)."""
+    from pipeline.sim.thrown import sample_throw
+
+    rc = cfg.reach
+    i_meet = choose_meeting(path, rng, rc.meet_fraction, math.inf, target, rc.tolerance)
+    t_meet = i_meet * NOMINAL_DT
+    dt = cfg.physics.timestep
+    plan = sample_throw(rng, sc, path[i_meet].copy(), cfg.ball.radius, dt, max_flight=max(t_meet, dt))
+    T = plan.pop("flight")
+    t_reach = time_to_reach(path, target, rc.tolerance)
+    if not math.isfinite(t_reach):
+        t_reach = (len(path) - 1) * NOMINAL_DT
+    launch = round(max(t_meet - T, 0.0) / dt) * dt
+    return {
+        **plan,
+        "aim_dx": 0.0,
+        "aim_dy": 0.0,
+        "launch_time": float(launch),
+        "duration": float(launch + T),
+        "max_duration": float(max(t_reach, t_meet) + max(rc.dodge_time, t_reach)),
+        "object": "ball",
+    }
+
+
 def _box_plan(
     rng: np.random.Generator, cfg: DodgeConfig, sc: Scenario, path: np.ndarray, target: np.ndarray
 ) -> dict[str, Any]:
     """The meeting point and the box's launch for one nominal ``path`` (T, 3) (module docstring)."""
     rc = cfg.reach
+    if sc.object == "ball":
+        return _ball_plan(rng, cfg, sc, path, target)
     i_meet = choose_meeting(
         path, rng, rc.meet_fraction, cfg.box.size[2] + rc.meet_height, target, rc.tolerance
     )
@@ -265,11 +331,15 @@ def sample_reach(
     seed: int,
     preset: str | None = None,
     starts: np.ndarray | None = None,
+    notes: list[str] | None = None,
 ) -> list[dict[str, Any]]:
     """The reach fields of ``n`` trials' :class:`~pipeline.sim.campaign.TrialSpec` (``start``, the
     box and its timing, ``duration``, ``max_duration``); trial ``i`` depends only on
     ``(config, model, starts, seed, i)``. ``starts`` (M, 3) the demo starts to draw from (None:
-    all of :func:`demo_starts`, which raises :class:`ConfigError` when the model records none)."""
+    all of :func:`demo_starts`, which raises :class:`ConfigError` when the model records none).
+    ``notes``: when some trials' nominal paths have no point the object can reach (a sliding box:
+    none low enough, :func:`meeting_qualifies`), one line saying how many is appended to it (their
+    meeting point is then the lowest point of the drawn part)."""
     S = demo_starts(model) if starts is None else np.atleast_2d(np.asarray(starts, float))
     sc = config.preset(preset)
     rngs = [np.random.default_rng(np.random.SeedSequence([seed, i, 13])) for i in range(n)]
@@ -281,10 +351,21 @@ def sample_reach(
     target = np.asarray(model.attractor, float)
     paths = nominal_paths(model, starts, max_speed=config.control.max_ds_speed)
     out = []
+    unqualified = []
+    rc = config.reach
     for i, r in enumerate(rngs):
         path = _trim(paths[:, i], target)
+        if not meeting_qualifies(path, rc.meet_fraction, _reach_z_max(config, sc), target, rc.tolerance):
+            unqualified.append(i)
         plan = _box_plan(r, config, sc, path, target)
         out.append({"start": tuple(float(v) for v in starts[i]), **plan})
+    if unqualified and notes is not None:
+        notes.append(
+            f"warning: {len(unqualified)} of {n} reach trials have no point of their nominal path that "
+            f"the {sc.object} can reach (flange at most {_reach_z_max(config, sc):.3f} m high on "
+            f"{rc.meet_fraction[0]:.2f}-{rc.meet_fraction[1]:.2f} of the path); they meet at its lowest "
+            f"point (trials {', '.join(map(str, unqualified[:10]))}{', ...' if len(unqualified) > 10 else ''})"
+        )
     return out
 
 

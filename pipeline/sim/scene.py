@@ -197,6 +197,19 @@ def _add_table_and_box(
         bg.rgba = [0.2, 0.4, 0.85, 1.0] if k == 0 else [0.85, 0.45, 0.2, 1.0]
 
 
+def _ball_instead_of_box(spec: mujoco.MjSpec, radius: float, mass: float, friction: float) -> None:
+    """Make the first object a ball (a thrown object, :mod:`pipeline.sim.thrown`): its geom a sphere
+    of ``radius`` [m] and ``mass`` [kg] with sliding ``friction``; the names stay the box's, so every
+    box address of the :class:`Scene` is the ball's."""
+    g = spec.geom(f"{_box_name(0)}_geom")
+    g.type = mujoco.mjtGeom.mjGEOM_SPHERE
+    g.size = [radius, 0.0, 0.0]
+    g.mass = mass
+    g.friction = [friction, 0.005, 0.0001]
+    g.rgba = [0.9, 0.75, 0.1, 1.0]
+    spec.body(_box_name(0)).pos = [1.0, 1.0, radius]
+
+
 def _add_servos(
     spec: mujoco.MjSpec, joints: tuple[str, ...], kp: tuple[float, ...], kv: tuple[float, ...]
 ) -> None:
@@ -299,8 +312,10 @@ def build_scene(
     friction: float = 0.03,
     timestep: float = 0.001,
     n_boxes: int = 1,
+    ball: tuple[float, float, float] | None = None,
 ) -> Scene:
     """Compile robot + table + box into one model; check the named joints and site exist.
+    ``ball``: (radius [m], mass [kg], friction): the first object is that ball instead of a box.
 
     Raises :class:`DataError` naming the robot file when a joint or the site is missing or a
     joint is not a 1-DoF hinge/slide.
@@ -312,6 +327,9 @@ def build_scene(
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.gravity = [0.0, 0.0, -9.81]
     _add_table_and_box(spec, box_size, box_mass, friction, n_boxes)
+    if ball is not None:
+        _ball_instead_of_box(spec, *ball)
+        box_size = (2.0 * ball[0],) * 3  # resting centre height = the radius
     _add_servos(spec, joints, kp, kv)
     try:
         m = spec.compile()

@@ -24,7 +24,8 @@ class BoxLaunch:
     vertical, from ``launch_distance`` [m] before the aim point, which is ``aim`` (the table-plane
     point (x, y) [m]; None: the target's (x, y)) plus ``(aim_dx, aim_dy)`` [m]; ``yaw_deg`` the
     initial yaw; ``launch_time`` [s] after the trial's start (the box rests at its launch pose
-    before)."""
+    before). A thrown ball (:mod:`pipeline.sim.thrown`) also has ``launch_position`` (3,) [m] and
+    ``launch_velocity`` (3,) [m/s], world frame, at ``launch_time`` (None: a sliding box)."""
 
     box_speed: float
     box_spin_deg: float
@@ -35,9 +36,13 @@ class BoxLaunch:
     aim_dy: float = 0.0
     yaw_deg: float = 0.0
     launch_time: float = 0.0
+    launch_position: tuple[float, float, float] | None = None
+    launch_velocity: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "aim", _pair(self.aim))
+        object.__setattr__(self, "launch_position", _pair(self.launch_position))
+        object.__setattr__(self, "launch_velocity", _pair(self.launch_velocity))
 
     @classmethod
     def from_dict(cls, d: Any, where: str = "extra box") -> BoxLaunch:
@@ -52,6 +57,10 @@ class BoxLaunch:
 
 #: the fields of a :class:`BoxLaunch`, in ``trial/1`` order
 BOX_LAUNCH_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(BoxLaunch))
+
+#: fields that ``trial/1`` params carry only when set (thrown objects): a sliding-box trial's
+#: params stay those written before them, so that its run folders still resume
+_OPTIONAL = {"launch_position": None, "launch_velocity": None, "object": "box", "meet_point": None, "meet_link": None}
 
 
 @dataclass(frozen=True)
@@ -85,11 +94,20 @@ class TrialSpec:
     aim: tuple[float, float] | None = None
     launch_time: float = 0.0
     extra_boxes: tuple[BoxLaunch, ...] = ()
+    launch_position: tuple[float, float, float] | None = None
+    launch_velocity: tuple[float, float, float] | None = None
+    object: str = "box"
+    meet_point: tuple[float, float, float] | None = None
+    meet_link: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "avoidance", AvoidanceMode.parse(self.avoidance))
         object.__setattr__(self, "start", _pair(self.start))
         object.__setattr__(self, "aim", _pair(self.aim))
+        for k in ("launch_position", "launch_velocity", "meet_point"):
+            object.__setattr__(self, k, _pair(getattr(self, k)))
+        if self.object not in ("box", "ball"):
+            raise DataError(f"trial {self.index}: object must be box or ball, got {self.object!r}")
         object.__setattr__(
             self,
             "extra_boxes",
@@ -109,6 +127,13 @@ class TrialSpec:
         """The ``trial/1`` params (``avoidance`` as its label)."""
         d = dataclasses.asdict(self)
         d["avoidance"] = self.avoidance.label
+        for k, default in _OPTIONAL.items():
+            if d[k] == default:
+                del d[k]
+        for b in d["extra_boxes"]:
+            for k in ("launch_position", "launch_velocity"):
+                if b[k] is None:
+                    del b[k]
         return d
 
     @classmethod

@@ -45,7 +45,7 @@ from pipeline import so3
 from pipeline.config import bounded, check_bounds
 from pipeline.errors import DataError
 
-__all__ = ["BoxEstimate", "BoxTracker", "TrackerConfig", "predict_state"]
+__all__ = ["GRAVITY", "BoxEstimate", "BoxTracker", "TrackerConfig", "predict_motion", "predict_state"]
 
 
 # --------------------------------------------------------------------------- configuration
@@ -75,6 +75,14 @@ class TrackerConfig:
     initial_angular_velocity_std : prior std of the angular velocity at the first measurement [rad/s].
     compensate_latency : True: :meth:`BoxTracker.control_estimate` predicts to the control time;
         False: it returns the estimate at the last capture time (the uncompensated ablation).
+    ground_height : [m] height of the object's centre when it rests on the table (z = 0); None
+        (default): the constant-velocity model throughout. Set (a thrown ball: its radius), the
+        motion model knows gravity while the estimate is in flight (its centre more than
+        ``flight_margin`` above ``ground_height``: ``p' = p + v dt + g dt²/2``, ``v' = v + g dt``,
+        ``g = (0, 0, −9.81)`` m/s²) and decelerates a sliding estimate by ``slide_decel``.
+    flight_margin : [m] see ``ground_height``.
+    slide_decel : [m/s²] Coulomb deceleration ``μ g`` of the horizontal velocity while the estimate
+        rests on the table (not in flight; the velocity stops at zero); 0: none.
     """
 
     rate_hz: float = bounded(240.0, gt=0, finite=True, unit="Hz")
@@ -88,9 +96,19 @@ class TrackerConfig:
     initial_velocity_std: float = bounded(3.0, gt=0, finite=True, unit="m/s")
     initial_angular_velocity_std: float = bounded(6.0, gt=0, finite=True, unit="rad/s")
     compensate_latency: bool = True
+    ground_height: float | None = None
+    flight_margin: float = bounded(0.02, ge=0, finite=True, unit="m")
+    slide_decel: float = bounded(0.0, ge=0, finite=True, unit="m/s²")
 
     def __post_init__(self) -> None:
         check_bounds(self)
+        if self.ground_height is not None and not math.isfinite(self.ground_height):
+            raise DataError(f"tracker ground_height must be finite or None, got {self.ground_height}")
+
+    @property
+    def ground(self) -> float:
+        """``ground_height`` for the kernels (NaN: no gravity model)."""
+        return math.nan if self.ground_height is None else float(self.ground_height)
 
     @property
     def period_s(self) -> float:
@@ -99,6 +117,44 @@ class TrackerConfig:
 
 
 # --------------------------------------------------------------------------- the filter's kernels
+#: [m/s²] gravity along −z (the scene's, :mod:`pipeline.sim.scene`)
+GRAVITY = 9.81
+
+
+@numba.njit(cache=True, inline="always")
+def _ballistic(
+    px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+    dt: float, ground: float, margin: float, decel: float, out: np.ndarray, ip: int, iv: int,
+) -> None:  # pragma: no cover - compiled  # fmt: skip
+    """Add the gravity / table-friction terms to a constant-velocity prediction already in
+    ``out[ip:ip+3]`` (position) and ``out[iv:iv+3]`` (velocity) of the state ``(p, v)`` over ``dt``:
+    in flight (``pz − ground > margin``) ``p += g dt²/2``, ``v += g dt``; else with ``decel > 0``
+    the horizontal velocity decelerates at ``decel`` until it stops. ``ground`` NaN: nothing."""
+    if not (dt > 0.0) or not (ground == ground):
+        return
+    h = pz - ground
+    if h > margin:
+        out[ip + 2] -= 0.5 * GRAVITY * dt * dt
+        out[iv + 2] -= GRAVITY * dt
+        return
+    if decel <= 0.0:
+        return
+    sh = math.sqrt(vx * vx + vy * vy)
+    if sh <= 0.0:
+        return
+    ux, uy = vx / sh, vy / sh
+    if sh <= decel * dt:  # stops within dt
+        d = sh * sh / (2.0 * decel)
+        s1 = 0.0
+    else:
+        d = sh * dt - 0.5 * decel * dt * dt
+        s1 = sh - decel * dt
+    out[ip] = px + ux * d
+    out[ip + 1] = py + uy * d
+    out[iv] = ux * s1
+    out[iv + 1] = uy * s1
+
+
 @numba.njit(cache=True)
 def _propagate(
     x: np.ndarray,
@@ -109,10 +165,15 @@ def _propagate(
     xo: np.ndarray,
     Po: np.ndarray,
     W: np.ndarray,
+    ground: float = math.nan,
+    margin: float = 0.02,
+    decel: float = 0.0,
 ) -> None:
     """Constant-velocity prediction of nominal state ``x`` (13,) and error covariance ``P`` (12,12)
-    over ``dt`` into ``xo``/``Po``. ``W`` is a (12, 12) work buffer. ``xo`` may alias ``x``;
-    ``Po`` must not alias ``P``."""
+    over ``dt`` into ``xo``/``Po`` (with ``ground`` finite: gravity in flight, table friction
+    while sliding, :func:`_ballistic`; the covariance keeps the constant-velocity transition).
+    ``W`` is a (12, 12) work buffer. ``xo`` may alias ``x``; ``Po`` must not alias ``P``."""
+    p0x, p0y, p0z, v0x, v0y, v0z = x[0], x[1], x[2], x[3], x[4], x[5]
     px, py, pz = x[10] * dt, x[11] * dt, x[12] * dt
     R = np.empty((3, 3))
     J = np.empty((3, 3))
@@ -125,6 +186,7 @@ def _propagate(
         xo[3 + i] = x[3 + i]
         xo[10 + i] = x[10 + i]
     xo[6], xo[7], xo[8], xo[9] = qw_ * n, qx * n, qy * n, qz * n
+    _ballistic(p0x, p0y, p0z, v0x, v0y, v0z, dt, ground, margin, decel, xo, 0, 3)
     # W = F P  (F = I except F[0:3,3:6] = dt I, F[6:9,6:9] = R, F[6:9,9:12] = J dt)
     for c in range(12):
         for i in range(3):
@@ -161,12 +223,21 @@ def _propagate(
 
 @numba.njit(cache=True)
 def _predict_kernel(
-    x: np.ndarray, P: np.ndarray, dt: float, qa: float, qw: float, Po: np.ndarray, W: np.ndarray
+    x: np.ndarray,
+    P: np.ndarray,
+    dt: float,
+    qa: float,
+    qw: float,
+    Po: np.ndarray,
+    W: np.ndarray,
+    ground: float = math.nan,
+    margin: float = 0.02,
+    decel: float = 0.0,
 ) -> np.ndarray:
     """Extrapolated state and covariance diagonal, packed (25,): x (13) then diag P (12).
     ``Po``, ``W``: (12, 12) work buffers."""
     out = np.empty(25)
-    _propagate(x, P, dt, qa, qw, out[:13], Po, W)
+    _propagate(x, P, dt, qa, qw, out[:13], Po, W, ground, margin, decel)
     for i in range(12):
         out[13 + i] = Po[i, i]
     return out
@@ -183,6 +254,18 @@ def predict_state(s: np.ndarray, dt: float, out: np.ndarray) -> None:  # pragma:
     out[3], out[4], out[5], out[6] = so3.qmul(w, x, y, z, s[3], s[4], s[5], s[6])
     for i in range(6):
         out[7 + i] = s[7 + i]
+
+
+@numba.njit(cache=True)
+def predict_motion(
+    s: np.ndarray, dt: float, ground: float, margin: float, decel: float, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """:func:`predict_state` with the motion model of a tracked object that may fly or slide
+    (:class:`TrackerConfig` ``ground_height``): gravity while the state is in flight (centre more
+    than ``margin`` [m] above ``ground`` [m]), the table's friction deceleration ``decel`` [m/s²]
+    while it slides; ``ground`` NaN: exactly :func:`predict_state`."""
+    predict_state(s, dt, out)
+    _ballistic(s[0], s[1], s[2], s[7], s[8], s[9], dt, ground, margin, decel, out, 0, 7)
 
 
 #: rows of the measured error-state components (δp, δθ) in the 12-dof error state
@@ -312,6 +395,9 @@ def _update_kernel(
     rth: float,
     Pw: np.ndarray,
     W: np.ndarray,
+    ground: float = math.nan,
+    margin: float = 0.02,
+    decel: float = 0.0,
 ) -> float:
     """Predict ``x``/``P`` by ``dt`` then fuse measurement ``z = (p (3), q (4))``, in place.
 
@@ -324,7 +410,7 @@ def _update_kernel(
     if nq < 1e-9:
         return -2.0
     if dt != 0.0:
-        _propagate(x, P, dt, qa, qw, x, Pw, W)
+        _propagate(x, P, dt, qa, qw, x, Pw, W, ground, margin, decel)
         P[:, :] = Pw
     # residual (shortest rotation: qlog picks the w >= 0 hemisphere, so -q_m gives the same)
     r = np.empty(6)
@@ -480,6 +566,9 @@ class BoxTracker:
             cfg.orientation_noise_std**2,
             self._Pw,
             self._W,
+            cfg.ground,
+            cfg.flight_margin,
+            cfg.slide_decel,
         )
         if nis < 0.0:
             # the kernel checks before touching the state
@@ -498,7 +587,16 @@ class BoxTracker:
             raise DataError("tracker has no measurement yet: cannot predict")
         cfg = self.config
         out = _predict_kernel(
-            self._x, self._P, t - self._t, cfg.accel_psd, cfg.angular_accel_psd, self._Pw, self._W
+            self._x,
+            self._P,
+            t - self._t,
+            cfg.accel_psd,
+            cfg.angular_accel_psd,
+            self._Pw,
+            self._W,
+            cfg.ground,
+            cfg.flight_margin,
+            cfg.slide_decel,
         )
         return BoxEstimate(float(t), out[0:3], out[6:10], out[3:6], out[10:13], out[13:25])
 

@@ -41,6 +41,7 @@ from pipeline.sim.reach import reach_nominal, start_posture
 from pipeline.sim.scene import launch_box, obstacle_contact
 from pipeline.sim.sensing import tracker_sensor
 from pipeline.sim.spec import BoxLaunch, TrialSpec
+from pipeline.sim.threat import assess_threat
 
 __all__ = [
     "BoxEnvelope",
@@ -144,6 +145,13 @@ class _Box:
         self.velocity = launch.box_speed * self.u
         self.spin = math.radians(launch.box_spin_deg)
         self.launch_step = round(launch.launch_time / dt)
+        # a thrown ball (pipeline.sim.thrown): launched in the air, parked on the table before
+        self.ball = launch.launch_position is not None
+        if self.ball:
+            assert launch.launch_velocity is not None
+            self.p0 = np.asarray(launch.launch_position, float)
+            self.v0 = np.asarray(launch.launch_velocity, float)
+            self.start = self.p0[:2].copy()
         seq = [spec.seed, spec.index, 7] if k == 0 else [spec.seed, spec.index, 7, k]
         self.sensor = tracker_sensor(cfg.sensing, np.random.default_rng(np.random.SeedSequence(seq)))
 
@@ -195,6 +203,10 @@ class Plant:
         self.min_clear = np.inf
         self.fromto = np.zeros(6)
         self.pass_dist = 0.5 * math.hypot(cfg.box.size[0], cfg.box.size[1]) + 0.15
+        if spec.object == "ball":
+            self.pass_dist = cfg.ball.radius + 0.15
+        # every object's true pose at every step (the counterfactual threat, pipeline.sim.threat)
+        self.truth = np.zeros((self.max_steps + 1, len(self.boxes), 7))
         self.boxes_position = np.zeros((self.rec.t.shape[0], len(self.boxes), 3))
         self.step = 0
         self.t = 0.0
@@ -216,11 +228,32 @@ class Plant:
         d.ctrl[self.av] = 0.0
         for k, bx in enumerate(self.boxes):
             moving = bx.launch_step <= 0
+            if bx.ball:
+                self._throw(bx, moving)
+                continue
             launch_box(
                 sc, d, bx.start, bx.yaw, bx.velocity if moving else np.zeros(2), bx.spin if moving else 0.0, k
             )
         mujoco.mj_forward(self.m, d)
         return q0
+
+    #: [m] where a ball waits on the table before its launch (far from every arm, outside the tracked volume)
+    BALL_PARK = (1.45, 1.05)
+
+    def _throw(self, bx: _Box, now: bool) -> None:
+        """Put the ball at its launch point with its launch velocity (``now``), else parked at rest
+        on the table's far corner."""
+        d = self.d
+        a, v = bx.qadr, bx.dadr
+        if now:
+            d.qpos[a : a + 3] = bx.p0
+            d.qvel[v : v + 3] = bx.v0
+            d.qvel[v + 3 : v + 6] = (0.0, 0.0, bx.spin)
+        else:
+            r = 0.5 * float(self.sc.box_size[2])
+            d.qpos[a : a + 3] = (self.BALL_PARK[0], math.copysign(self.BALL_PARK[1], -bx.u[1]), r)
+            d.qvel[v : v + 6] = 0.0
+        d.qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0)
 
     # ---------------------------------------------------------------- one physics step
     def begin_step(self, step: int) -> list[TrackerFrame]:
@@ -233,9 +266,14 @@ class Plant:
         t = self.t = step * self.dt
         for bx in self.boxes:
             if step == bx.launch_step and step > 0:  # a delayed box starts now
+                if bx.ball:
+                    self._throw(bx, True)
+                    continue
                 d.qvel[bx.dadr : bx.dadr + 3] = (bx.velocity[0], bx.velocity[1], 0.0)
                 d.qvel[bx.dadr + 5] = bx.spin
         mujoco.mj_step1(m, d)
+        for b, bx in enumerate(self.boxes):
+            self.truth[step, b] = d.qpos[bx.qadr : bx.qadr + 7]
         if d.ncon and obstacle_contact(d.contact.geom, sc.moving_mask, sc.obstacle_mask, self.hit):
             self.contact_flag = True
             self.any_contact = True
@@ -445,11 +483,31 @@ def run_in_process(plant: Plant, ctrl: Any) -> None:
 
 def simulate_trial(spec: TrialSpec, ctx: TrialContext) -> TrialResult:
     """Run one trial (see the module docstring): the plant and the controller in this process."""
-    prep = prepare(ctx, n_boxes=len(spec.boxes()))
+    prep = prepare(ctx, n_boxes=len(spec.boxes()), ball=spec.object == "ball")
     plant = Plant(spec, ctx.config, prep)
     ctrl = trial_controller(spec, ctx.config, prep, plant)
     run_in_process(plant, ctrl)
     arrays = plant.arrays()
     if plant.reach:
         arrays["nominal"] = reach_nominal(ctx, spec.start)
-    return TrialResult(index=spec.index, summary=plant.summary(ctrl), arrays=arrays)
+    summary = plant.summary(ctrl)
+    summary.update(threat_fields(plant, ctx))
+    return TrialResult(index=spec.index, summary=summary, arrays=arrays)
+
+
+def threat_fields(plant: Plant, ctx: TrialContext) -> dict[str, Any]:
+    """The ``trial/1`` fields of the counterfactual (:func:`pipeline.sim.threat.assess_threat`) of a
+    finished plant: ``threatened`` (bool) and ``threat`` (its clearance, time, link and the
+    physical limit's ``need`` / ``had`` / ``margin`` [s])."""
+    launch = np.array([bx.launch_step * plant.dt for bx in plant.boxes])
+    res = assess_threat(
+        plant.prep,
+        ctx,
+        plant.spec,
+        plant.truth[: plant.step + 1],
+        launch,
+        plant.dt,
+        plant.cfg.physics.record_every * plant.dt,
+        plant.obstacle_names,
+    )
+    return {"threatened": bool(res.threatened), "threat": res.to_json()}

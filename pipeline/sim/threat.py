@@ -1,0 +1,248 @@
+"""Was the arm threatened? The counterfactual of a trial and the physical limit of its dodge.
+
+A dodge rate means something only over trials in which the object would have hit the arm had the
+arm not dodged. :func:`assess_threat` answers that for one finished trial: the object's *true*
+recorded path (every physics step, every object) swept against the arm's *nominal* motion, the
+motion of the ``none`` mode without any object — for the hold task the arm at rest at its home
+posture, for the reach task the joint path the controller follows when it sees no obstacle
+(:func:`nominal_joint_path`, the same compiled tick in the ``none`` mode with an ideal servo).
+The trial is ``threatened`` when a moving link's collision geometry comes within
+``[threat] margin`` (default 0: contact) of an object: signed distances by MuJoCo's
+``mj_geomDistance`` on a private ``MjData``, only at the steps where the bounding spheres come
+close (a vectorised pre-filter), so that a trial pays a few ms for it.
+
+The physical limit (:func:`limit_bound`) of a threatened trial: the link must have moved by at
+least the deepest penetration ``δ`` of the nominal arm into the object (moving a body by ``s``
+changes its distance to another by at most ``s``) by the time ``t_deep`` of that penetration,
+starting from the nominal motion when the object is first seen (its launch plus the tracker's
+latency). With the link point's speed bounded by ``V = Σ_i |J_i| (q̇max_i + |q̇nom_i|)`` and its
+acceleration by ``A = Σ_i |J_i| q̈max_i`` (``J_i`` the columns of the point's position Jacobian at
+the nominal posture; ``q̈max`` = ``[threat] joint_accel_deg``), the time it needs is at least
+``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
+``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
+when it is ≥ 0. It is a lower bound in the local-Jacobian sense (the Jacobian at the nominal
+posture, not along the escape), i.e. an optimistic test of feasibility.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from pipeline.avoidance.modes import AvoidanceMode
+
+__all__ = ["ThreatResult", "assess_threat", "limit_bound", "nominal_joint_path", "stopping_time"]
+
+#: [m] extra slack of the bounding-sphere pre-filter (covers a link's motion between samples)
+_SLACK = 0.02
+
+
+@dataclass(frozen=True)
+class ThreatResult:
+    """The counterfactual of one trial (``trial/1`` ``threatened`` and ``threat``).
+
+    ``threatened``: the nominal arm came within ``margin`` of an object; ``clearance`` [m] the
+    smallest signed distance of the nominal arm to any object (capped at the pre-filter's reach:
+    a large value means "far"); ``time`` [s] the first step at or below the margin (None: not
+    threatened); ``link`` the link (body name) of the deepest penetration; ``depth`` [m] how deep;
+    ``t_deep`` [s] when; ``need``, ``had``, ``margin`` [s] of :func:`limit_bound` (None when not
+    threatened)."""
+
+    threatened: bool
+    clearance: float
+    time: float | None = None
+    link: str | None = None
+    depth: float | None = None
+    t_deep: float | None = None
+    need: float | None = None
+    had: float | None = None
+    margin: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "clearance": self.clearance,
+            "time": self.time,
+            "link": self.link,
+            "depth": self.depth,
+            "t_deep": self.t_deep,
+            "need": self.need,
+            "had": self.had,
+            "margin": self.margin,
+        }
+
+
+def stopping_time(distance: float, speed: float, accel: float) -> float:
+    """Least time [s] to cover ``distance`` [m] from rest with speed ≤ ``speed`` [m/s] and
+    acceleration ≤ ``accel`` [m/s²] (accelerate, then cruise): ``sqrt(2 d / a)`` while
+    ``d ≤ v² / (2a)``, else ``d / v + v / (2a)``; inf when ``speed`` or ``accel`` is 0."""
+    if distance <= 0:
+        return 0.0
+    if speed <= 0 or accel <= 0:
+        return math.inf
+    if distance <= speed * speed / (2.0 * accel):
+        return math.sqrt(2.0 * distance / accel)
+    return distance / speed + speed / (2.0 * accel)
+
+
+def nominal_joint_path(prep: Any, ctx: Any, spec: Any, times: np.ndarray, obstacles: tuple[str, ...]) -> np.ndarray:
+    """The arm's nominal joint path (T, 7) [rad] at ``times`` (T,) [s], increasing from 0.
+
+    Hold: the home posture throughout. Reach: from the start posture, the controller of
+    :class:`~pipeline.sim.controller.Controller` in the ``none`` mode (the SEDS field, speed cap,
+    whole-arm bounds; no obstacle seen) with an ideal servo (``q = q_ref``), ticked at the spacing
+    of ``times`` (the trial's record spacing; its Euler steps stay within a few mm of the 1 kHz
+    loop at the capped 0.3 m/s)."""
+    times = np.asarray(times, float)
+    if spec.task != "reach":
+        return np.broadcast_to(prep.q_home, (len(times), 7)).copy()
+    from pipeline.sim.controller import Controller
+    from pipeline.sim.reach import start_posture
+
+    dt = float(times[1] - times[0]) if len(times) > 1 else 1e-3
+    ctrl = Controller(prep, AvoidanceMode.NONE, ctx.config.sensing, dt, obstacles)
+    q = start_posture(prep.scene, np.asarray(spec.start), prep.q_home)
+    out = np.empty((len(times), 7))
+    for k, t in enumerate(times):
+        out[k] = q
+        ctrl.tick(float(t), q)
+        assert ctrl.q_ref is not None
+        q = ctrl.q_ref.copy()
+    return out
+
+
+def _joint_speeds(q: np.ndarray, dt: float) -> np.ndarray:
+    """|q̇| (T, 7) [rad/s] of a sampled path by finite differences."""
+    if len(q) < 2:
+        return np.zeros_like(q)
+    return np.abs(np.gradient(q, dt, axis=0))
+
+
+def limit_bound(
+    scene: Any,
+    q: np.ndarray,
+    qdot_nominal: np.ndarray,
+    point: np.ndarray,
+    body: int,
+    depth: float,
+    qdot_max: np.ndarray,
+    qddot_max: float,
+) -> float:
+    """Least time [s] (module docstring) for the point ``point`` (3,) [m, world] of ``body`` at
+    joint posture ``q`` (7,) to move ``depth`` [m]: joint speeds ≤ ``qdot_max`` (7,) [rad/s] plus the
+    nominal ``qdot_nominal`` (7,), accelerations ≤ ``qddot_max`` [rad/s²]."""
+    m = scene.model
+    d = mujoco.MjData(m)
+    d.qpos[scene.qadr] = q
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    jp = np.zeros((3, m.nv))
+    mujoco.mj_jac(m, d, jp, None, np.asarray(point, float), int(body))
+    cols = np.linalg.norm(jp[:, scene.dadr], axis=0)
+    v = float(cols @ (np.asarray(qdot_max, float) + np.abs(qdot_nominal)))
+    a = float(cols.sum() * qddot_max)
+    return stopping_time(depth, v, a)
+
+
+def assess_threat(
+    prep: Any,
+    ctx: Any,
+    spec: Any,
+    poses: np.ndarray,
+    launch: np.ndarray,
+    dt: float,
+    record_dt: float,
+    obstacles: tuple[str, ...],
+) -> ThreatResult:
+    """The counterfactual of a trial (module docstring): ``poses`` (S, nb, 7) the objects' true
+    poses (position [m], quaternion w x y z) at every physics step ``dt`` [s] from 0; ``launch``
+    (nb,) [s] each object's launch time (steps before it are not swept; the object is first seen
+    the tracker's latency later); ``record_dt`` [s] the spacing of the nominal joint path."""
+    cfg = ctx.config
+    tc = cfg.threat
+    sc = prep.scene
+    m = sc.model
+    S, nb = poses.shape[0], poses.shape[1]
+    if S == 0:
+        return ThreatResult(False, math.inf)
+    t_steps = np.arange(S) * dt
+    every = max(1, round(record_dt / dt))
+    t_rec = t_steps[::every]
+    q_rec = nominal_joint_path(prep, ctx, spec, t_rec, obstacles)
+    qd_rec = _joint_speeds(q_rec, record_dt)
+    moving = np.asarray(sc.moving_geoms, dtype=np.int64)
+    geoms = [sc.box_geom if k == 0 else sc.boxes[k][1] for k in range(nb)]
+    qadrs = [sc.box_qadr if k == 0 else sc.boxes[k][2] for k in range(nb)]
+    d = mujoco.MjData(m)
+    rb = m.geom_rbound
+    reach_cut = tc.margin + _SLACK
+    # the nominal arm's geom centres at the record samples (the pre-filter's reference)
+    static = spec.task != "reach"
+    n_rec = 1 if static else len(t_rec)
+    centres = np.empty((n_rec, len(moving), 3))
+    for k in range(n_rec):
+        d.qpos[sc.qadr] = q_rec[k]
+        mujoco.mj_kinematics(m, d)
+        centres[k] = d.geom_xpos[moving]
+    move = 0.0 if static else 2.0 * every * dt  # [m] a link at <= 2 m/s between two samples
+    rec_of_step = np.minimum(np.arange(S) // every, len(t_rec) - 1)
+    best = math.inf
+    best_geom, best_k, best_b = -1, -1, 0
+    best_pt = np.zeros(3)
+    first_hit: float | None = None
+    fromto = np.zeros(6)
+    for b in range(nb):
+        launched = t_steps >= launch[b] - 1e-12
+        idx = np.flatnonzero(launched)
+        if idx.size == 0:
+            continue
+        P = poses[idx, b, :3]
+        C = centres[0 if static else rec_of_step[idx]]  # (n, G, 3) or (G, 3)
+        gap = np.linalg.norm(P[:, None, :] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
+        gap -= move
+        near = np.flatnonzero(np.min(gap, axis=1) <= reach_cut)
+        for j in near:
+            s = int(idx[j])
+            if static:
+                q = q_rec[0]
+            else:  # the nominal posture at this step (linear between the record samples)
+                k0 = min(s // every, len(t_rec) - 1)
+                k1 = min(k0 + 1, len(t_rec) - 1)
+                w = (s - k0 * every) / every if k1 > k0 else 0.0
+                q = (1.0 - w) * q_rec[k0] + w * q_rec[k1]
+            d.qpos[sc.qadr] = q
+            for bb in range(nb):
+                d.qpos[qadrs[bb] : qadrs[bb] + 7] = poses[s, bb]
+            mujoco.mj_kinematics(m, d)
+            for gi in np.flatnonzero(gap[j] <= reach_cut):
+                g = int(moving[gi])
+                dist = mujoco.mj_geomDistance(m, d, g, geoms[b], reach_cut + 0.05, fromto)
+                if dist <= tc.margin and (first_hit is None or t_steps[s] < first_hit):
+                    first_hit = float(t_steps[s])
+                if dist < best:
+                    best, best_geom, best_k, best_b = float(dist), g, s, b
+                    best_pt = fromto[:3].copy()
+    if first_hit is None or best_geom < 0:
+        return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
+    body = int(m.geom_bodyid[best_geom])
+    link = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body) or str(body)
+    depth = max(tc.margin - best, 0.0)
+    t_deep = float(t_steps[best_k])
+    kr = int(rec_of_step[best_k])
+    qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
+    need = limit_bound(sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg))
+    had = t_deep - (float(launch[best_b]) + cfg.sensing.latency)
+    return ThreatResult(
+        True,
+        float(best),
+        time=first_hit,
+        link=link,
+        depth=float(depth),
+        t_deep=t_deep,
+        need=float(need),
+        had=float(had),
+        margin=float(had - need),
+    )
