@@ -195,7 +195,20 @@ def simulate(
     ):  # the folder of run folders: a killed writer of its metrics.json (each mode's own: RunFolder.open)
         remove_stale_temps(out_dir)
     starts = _reach_starts(ctx, result.warnings) if task == "reach" else None
-    specs = iter_specs(ctx.config, trials, seed, modes, preset, task=task, model=ctx.model, starts=starts)
+    notes: list[str] = []
+    specs = iter_specs(
+        ctx.config,
+        trials,
+        seed,
+        modes,
+        preset,
+        task=task,
+        model=ctx.model,
+        starts=starts,
+        arm_points=_arm_points(ctx, preset, task),
+        notes=notes,
+    )
+    result.warnings.extend(notes)
     for mode in modes:
         rd = out_dir / mode if len(modes) > 1 else out_dir
         result.run_dirs[mode] = rd
@@ -208,7 +221,12 @@ def simulate(
             progress=progress,
             address=address,
             on_trial=on_trial,
-            run_info={"preset": preset or "paper", "oracle": ctx.config.sensing.oracle, "task": task},
+            run_info={
+                "preset": preset or "paper",
+                "oracle": ctx.config.sensing.oracle,
+                "task": task,
+                **({"sampling_warnings": notes} if notes else {}),
+            },
         )
     if len(modes) > 1:
         first = result.metrics[modes[0]]
@@ -266,6 +284,16 @@ def warmup() -> list[str]:
     if cold is False:
         return [f"compiled the simulation's numba kernels in {dt:.1f} s (cached for later runs)"]
     return [f"the simulation's numba kernels are compiled (loaded from numba's cache in {dt:.1f} s)"]
+
+
+def _arm_points(ctx: TrialContext, preset: str | None, task: str) -> Any:
+    """The meeting points on the arm a thrown ball of the hold task is aimed at
+    (:func:`pipeline.sim.thrown.arm_meeting_points`); None for every other scenario."""
+    if task != "hold" or ctx.config.preset(preset).object != "ball":
+        return None
+    from pipeline.sim.thrown import arm_meeting_points
+
+    return arm_meeting_points(prepare(ctx))
 
 
 def _reach_starts(ctx: TrialContext, warnings: list[str]) -> Any:
