@@ -171,12 +171,15 @@ class BoxConfig:
 class BallConfig:
     """The thrown ball (``scenario.object = "ball"``): ``radius`` [m], ``mass`` [kg], ``eta`` the
     safety factor of its spherical Γ envelope (half axes ``eta * radius``, powers 2, reference at
-    its centre: the ellipsoid of the ball's own cloud), sliding ``friction`` against the table."""
+    its centre: the ellipsoid of the ball's own cloud), sliding ``friction`` against the table,
+    ``speed_gain`` [s/m] its envelope scaled by ``1 + speed_gain |v|`` (the box's
+    ``avoidance.speed_gain``, for the ball: a thrown object is fast)."""
 
     radius: float = bounded(0.04, gt=0, le=0.3, unit="m")
     mass: float = bounded(0.15, gt=0, finite=True, unit="kg")
     eta: float = bounded(2.5, ge=1, finite=True)
     friction: float = bounded(0.3, ge=0, le=2)
+    speed_gain: float = bounded(0.0, ge=0, finite=True, unit="s/m")
 
     def __post_init__(self) -> None:
         check_bounds(self, "ball")

@@ -373,7 +373,8 @@ def _with_ball(prep: Prepared, ctx: TrialContext) -> Prepared:
     scene = _build_scene(ctx, 1, ball=True)
     ball = _obstacle(cfg.ball.eta, (r, r, r), (2.0, 2.0, 2.0), (0.0, 0.0, 0.0), cfg)
     controls = {
-        m: dataclasses.replace(cp, box=ball, box_quat=(1.0, 0.0, 0.0, 0.0)) for m, cp in prep.controls.items()
+        m: dataclasses.replace(cp, box=ball, box_quat=(1.0, 0.0, 0.0, 0.0), speed_gain=cfg.ball.speed_gain)
+        for m, cp in prep.controls.items()
     }
     c0 = next(iter(controls.values()))
     rows = pack_rows(c0)
