@@ -53,12 +53,14 @@ __all__ = [
     "RunFolder",
     "RunHeader",
     "RunMismatchError",
+    "ThreatStats",
     "TrialSummary",
     "aggregate",
     "link_stats",
     "load_trial_arrays",
     "notable_trials",
     "run_metrics",
+    "threat_stats",
     "trial_stem",
 ]
 
@@ -337,6 +339,64 @@ def link_stats(trials: Sequence[TrialSummary]) -> LinkStats | None:
 
 
 @dataclass(frozen=True)
+class ThreatStats:
+    """How many trials threatened the arm (``trial/1`` ``threatened``: the object's true path
+    against the arm's nominal motion, :mod:`pipeline.sim.threat`) and what the mode made of them.
+
+    ``trials``: trials that record the flag; ``threatened`` of them; ``ci95`` the Wilson interval
+    of the threat rate; ``successes`` the successes among the threatened (the dodges);
+    ``feasible`` the threatened trials whose physical-limit margin (``threat.margin`` [s]) is
+    ≥ 0 and ``feasible_successes`` the dodges among them; ``margins`` (margin [s], success) of
+    every threatened trial that records one (the report's success-vs-margin curve)."""
+
+    trials: int
+    threatened: int
+    ci95: tuple[float, float]
+    successes: int
+    feasible: int
+    feasible_successes: int
+    margins: tuple[tuple[float, bool], ...] = ()
+
+    @property
+    def rate(self) -> float | None:
+        return self.threatened / self.trials if self.trials else None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "count": self.threatened,
+            "trials": self.trials,
+            "fraction": self.rate,
+            "ci95": list(self.ci95),
+            "successes": self.successes,
+            "feasible": self.feasible,
+            "feasible_successes": self.feasible_successes,
+        }
+
+
+def threat_stats(trials: Sequence[TrialSummary]) -> ThreatStats | None:
+    """The :class:`ThreatStats` of ``trials`` (None when none records ``threatened``)."""
+    rec = [t for t in trials if isinstance(t.info.get("threatened"), bool)]
+    if not rec:
+        return None
+    thr = [t for t in rec if t.info["threatened"]]
+    margins = []
+    for t in thr:
+        m = (t.info.get("threat") or {}).get("margin")
+        if isinstance(m, int | float) and not isinstance(m, bool) and math.isfinite(m):
+            margins.append((float(m), bool(t.success)))
+    feas = [ok for m, ok in margins if m >= 0.0]
+    return ThreatStats(
+        trials=len(rec),
+        threatened=len(thr),
+        ci95=wilson_interval(len(thr), len(rec)),
+        successes=sum(1 for t in thr if t.success),
+        feasible=len(feas),
+        feasible_successes=sum(feas),
+        margins=tuple(margins),
+    )
+
+
+@dataclass(frozen=True)
 class Aggregate:
     """The figures of a set of trials of one mode (what ``metrics/1`` and the report show).
 
@@ -365,6 +425,7 @@ class Aggregate:
     reached: int | None = None
     time_to_reach_mean: float | None = None
     links: LinkStats | None = None
+    threat: ThreatStats | None = None
 
     @property
     def failures(self) -> int:
@@ -413,6 +474,7 @@ def aggregate(trials: Sequence[TrialSummary], avoidance: str | None = None) -> A
         contacts=sum(1 for t in trials if t.contact_bodies),
         failed_trials=tuple(t.index for t in trials if not t.success),
         control_time_us={"mean": float(np.mean(ctrl)), "max": float(np.max(ctrl))} if ctrl else None,
+        threat=threat_stats(trials),
     )
 
 
@@ -439,6 +501,8 @@ def run_metrics(agg: Aggregate, config: Mapping[str, Any]) -> dict[str, Any]:
         extra = {"reached": agg.reached, "time_to_reach_mean": agg.time_to_reach_mean}
     if agg.links is not None:
         extra["links"] = agg.links.to_json()
+    if agg.threat is not None:
+        extra["threatened"] = agg.threat.to_json()
     return make_header(
         "metrics",
         params={},

@@ -91,6 +91,9 @@ def build_report(
     links = S.links_section(modes, figs)
     if links is not None:
         sections.insert(1, links)
+    threat = S.threat_section(modes, figs)
+    if threat is not None:
+        sections.insert(1, threat)
     if inputs.lasa_obj:
         sections.append(S.lasa_section(inputs, metrics["lasa"], figs))
     if inputs.bench_figs:
@@ -169,7 +172,7 @@ def run_report(
         c = m["min_clearance"]["min"]
         lines.append(
             f"{label:<14} {m['successes']:>3}/{m['trials']:<3} dodged  95% CI [{lo:.2f}, {hi:.2f}]  "
-            f"min clearance {1000 * c:.1f} mm"
+            f"min clearance {1000 * c:.1f} mm" + S.threat_line(m)
             if c is not None and math.isfinite(c)
             else f"{label}: no clearance"
         )

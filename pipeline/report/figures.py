@@ -275,6 +275,55 @@ def summary_figure(modes: Mapping[str, Mapping[str, Any]]) -> Figure:
     }
 
 
+def margin_figure(modes: Mapping[str, Mapping[str, Any]], bins: int = 8) -> Figure:
+    """Success against the physical-limit margin [s]: per mode, the fraction of threatened trials
+    dodged among those whose margin is at least x (x over the trials' margins; x = 0: the feasible
+    dodges), and the fraction dodged per margin bin (quantile bins)."""
+    data = []
+    for i, (name, m) in enumerate(modes.items()):
+        pairs = np.array([[float(a), float(b)] for a, b in m.get("threat_margins", [])])
+        if not len(pairs):
+            continue
+        order = np.argsort(pairs[:, 0])
+        mg, ok = pairs[order, 0], pairs[order, 1]
+        # fraction dodged among the trials with margin >= x (suffix means)
+        frac = np.cumsum(ok[::-1])[::-1] / np.arange(len(ok), 0, -1)
+        data.append(
+            {
+                "type": "scatter",
+                "mode": "lines",
+                "line": {"shape": "hv", "color": mode_color(name, i)},
+                "x": mg.tolist(),
+                "y": frac.tolist(),
+                "name": f"{label(name)}: dodged among margin ≥ x",
+            }
+        )
+        edges = np.unique(np.quantile(mg, np.linspace(0, 1, bins + 1)))
+        if len(edges) > 1:
+            idx = np.clip(np.searchsorted(edges, mg, side="right") - 1, 0, len(edges) - 2)
+            centre = [(edges[k] + edges[k + 1]) / 2 for k in range(len(edges) - 1)]
+            rate = [float(ok[idx == k].mean()) if np.any(idx == k) else None for k in range(len(edges) - 1)]
+            data.append(
+                {
+                    "type": "scatter",
+                    "mode": "markers",
+                    "marker": {"size": 9, "color": mode_color(name, i)},
+                    "x": centre,
+                    "y": rate,
+                    "name": f"{label(name)}: dodged per margin bin",
+                }
+            )
+    return {
+        "data": data,
+        "layout": _base_layout(
+            "Success vs physical-limit margin",
+            xaxis=_axis("margin = time had − least time needed [s]"),
+            yaxis=_axis("fraction dodged", range=[-0.02, 1.02]),
+            height=340,
+        ),
+    }
+
+
 def link_names(modes: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """The links of every mode's ``links`` metrics, in the order they first appear."""
     return list(dict.fromkeys(n for m in modes.values() for n in (m.get("links") or {})))

@@ -37,7 +37,7 @@ from typing import Any
 from pipeline.artifacts import load_json, save_json
 from pipeline.errors import ConfigError, DataError, SchemaError
 from pipeline.runs import RunFolder, TrialSummary, aggregate
-from pipeline.stats import fisher_critical, fisher_lower_p, welch_lower_bound
+from pipeline.stats import fisher_critical, fisher_lower_p, welch_lower_bound, wilson_interval
 
 BASELINE_SCHEMA = "baseline/1"
 
@@ -175,7 +175,22 @@ def mode_metrics(run: ModeRun) -> dict[str, Any]:
         out["reached"] = a.reached
         out["time_to_reach_mean"] = a.time_to_reach_mean
         out["task"] = "reach"
+    out.update(threat_metrics(a))
     return out
+
+
+#: below this threat rate the report warns that the campaign hardly tests the arm
+THREAT_WARN = 0.7
+
+
+def threat_metrics(a: Any) -> dict[str, Any]:
+    """The threat fields of a mode's metrics (:class:`pipeline.runs.ThreatStats` of the aggregate
+    ``a``): ``threatened`` (count, fraction, Wilson interval, dodges, feasible dodges) and
+    ``threat_margins`` ([margin [s], success] of each threatened trial); {} when the trials do not
+    record the flag."""
+    if a.threat is None:
+        return {}
+    return {"threatened": a.threat.to_json(), "threat_margins": [[m, ok] for m, ok in a.threat.margins]}
 
 
 def trial_rows(run: ModeRun) -> list[dict[str, Any]]:
@@ -243,7 +258,7 @@ class Check:
 
 
 #: Row statuses of the gate that fail it.
-FAILING = ("regressed", "missing")
+FAILING = ("regressed", "missing", "refused")
 
 
 @dataclass(frozen=True)
@@ -379,12 +394,29 @@ class ModeFigures:
     successes: int
     clearance_mean: float
     clearance_std: float | None
+    threatened: int | None = None
+    threatened_successes: int | None = None
+
+    @property
+    def dodges(self) -> tuple[int, int]:
+        """(successes, trials) counted where there was a threat (all trials without the flag)."""
+        if self.threatened is None or self.threatened_successes is None:
+            return self.successes, self.trials
+        return self.threatened_successes, self.threatened
 
     @classmethod
     def parse(cls, obj: Any, where: str) -> ModeFigures:
         if not isinstance(obj, Mapping):
             raise ConfigError(f"{where}: a mode's figures must be an object")
-        allowed = {"trials", "successes", "min_clearance_mean", "min_clearance_std", "note"}
+        allowed = {
+            "trials",
+            "successes",
+            "min_clearance_mean",
+            "min_clearance_std",
+            "note",
+            "threatened",
+            "threatened_successes",
+        }
         unknown = sorted(set(obj) - allowed)
         if unknown:
             raise ConfigError(
@@ -400,21 +432,35 @@ class ModeFigures:
         if std is not None and std < 0:
             raise ConfigError(f"{where}: 'min_clearance_std' must be >= 0")
         assert mean is not None
-        return cls(n, k, mean, std)
+        nt, kt = obj.get("threatened"), obj.get("threatened_successes")
+        for key, v, hi in (("threatened", nt, n), ("threatened_successes", kt, nt)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= (hi or 0)):
+                raise ConfigError(f"{where}: {key!r} must be an integer in [0, {hi}], got {v!r}")
+        if (nt is None) != (kt is None):
+            raise ConfigError(f"{where}: 'threatened' and 'threatened_successes' go together")
+        return cls(n, k, mean, std, nt, kt)
 
     @classmethod
     def of_mode(cls, m: Mapping[str, Any]) -> ModeFigures:
         """The figures of a report's mode metrics (:func:`mode_metrics`)."""
         c = m["min_clearance"]
-        return cls(int(m["trials"]), int(m["successes"]), float(c["mean"]), c.get("std"))
+        th = m.get("threatened")
+        if isinstance(th, Mapping) and th.get("trials") == m["trials"]:
+            nt, kt = int(th["count"]), int(th["successes"])
+        else:
+            nt = kt = None
+        return cls(int(m["trials"]), int(m["successes"]), float(c["mean"]), c.get("std"), nt, kt)
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "trials": self.trials,
             "successes": self.successes,
             "min_clearance_mean": self.clearance_mean,
             "min_clearance_std": self.clearance_std,
         }
+        if self.threatened is not None:
+            out |= {"threatened": self.threatened, "threatened_successes": self.threatened_successes}
+        return out
 
 
 @dataclass(frozen=True)
@@ -485,24 +531,61 @@ class StatProfile:
                 )
                 continue
             base, run = self.modes[m["avoidance"]], ModeFigures.of_mode(m)
+            refused = self._threat_row(label, base, run)
+            if refused is not None:
+                rows.append(refused)
+                continue
             rows += [self._success_row(label, base, run, a), self._clearance_row(label, base, run, a)]
         return rows
 
+    @staticmethod
+    def _threat_row(label: str, base: ModeFigures, run: ModeFigures) -> dict[str, Any] | None:
+        """A ``refused`` row when the run's threat rate fell below the 95 % Wilson interval of the
+        baseline's (its dodges would not be comparable: fewer trials tested the arm); else None."""
+        if base.threatened is None or run.threatened is None:
+            return None
+        lo, _ = wilson_interval(base.threatened, base.trials)
+        rate = run.threatened / run.trials
+        if rate >= lo:
+            return None
+        return {
+            "metric": f"modes.{label}.threatened.fraction",
+            "better": "higher",
+            "expected": base.threatened / base.trials,
+            "bound": lo,
+            "value": rate,
+            "status": "refused",
+            "detail": (
+                f"threat rate {run.threatened}/{run.trials} = {rate:.3g} below the baseline's 95 % Wilson "
+                f"interval (from {lo:.3g}; baseline {base.threatened}/{base.trials}): the campaign no longer "
+                "tests the arm as the baseline did, so its dodge rate is not compared"
+            ),
+        }
+
     def _success_row(self, label: str, base: ModeFigures, run: ModeFigures, a: float) -> dict[str, Any]:
-        p = fisher_lower_p(run.successes, run.trials, base.successes, base.trials)
-        kmin = fisher_critical(run.trials, base.successes, base.trials, a)
+        # a dodge counts only where there was a threat (both sides, when both record it)
+        both = base.threatened is not None and run.threatened is not None
+        (rk, rn), (bk, bn) = (
+            (run.dodges, base.dodges)
+            if both
+            else ((run.successes, run.trials), (base.successes, base.trials))
+        )
+        if rn == 0 or bn == 0:
+            rk, rn, bk, bn = run.successes, run.trials, base.successes, base.trials
+        p = fisher_lower_p(rk, rn, bk, bn)
+        kmin = fisher_critical(rn, bk, bn, a)
         regressed = p <= a
+        what = "dodges / threatened trials" if both else "successes / trials"
         detail = (
-            f"{run.successes}/{run.trials} = {run.successes / run.trials:.3g} < allowed "
-            f"{kmin}/{run.trials} (baseline {base.successes}/{base.trials}; one-sided Fisher exact "
-            f"{_p(p)} <= alpha {a:.3g})"
+            f"{rk}/{rn} = {rk / rn:.3g} < allowed {kmin}/{rn} ({what}; baseline {bk}/{bn}; one-sided "
+            f"Fisher exact {_p(p)} <= alpha {a:.3g})"
         )
         return {
             "metric": f"modes.{label}.success_rate",
             "better": "higher",
-            "expected": base.successes / base.trials,
-            "bound": kmin / run.trials,
-            "value": run.successes / run.trials,
+            "expected": bk / bn,
+            "bound": kmin / rn,
+            "value": rk / rn,
             "status": "regressed" if regressed else "ok",
             "test": "fisher-exact, one-sided",
             "p": p,

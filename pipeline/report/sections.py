@@ -84,6 +84,7 @@ def summary_section(modes: Mapping[str, Mapping[str, Any]], gate: GateResult | N
             H.fmt(m["time_saturated_mean"], 3),
             H.fmt(m["max_ee_deviation_mean"], 1, 1000),
             str(m["contacts"]),
+            *threat_cells(m),
         ]
         if with_ctrl:
             row.append(H.fmt(m.get("control_time_us", {}).get("mean"), 0))
@@ -98,9 +99,10 @@ def summary_section(modes: Mapping[str, Mapping[str, Any]], gate: GateResult | N
         "time saturated, mean [s]",
         "max EE deviation, mean [mm]",
         "trials with contact",
+        *THREAT_HEADERS,
     ]
     tbl = H.table([*headers, "control tick, mean [µs]"] if with_ctrl else headers, rows)
-    parts: list[Any] = [tbl]
+    parts: list[Any] = [tbl, *threat_warnings(modes)]
     if gate is not None:
         parts.append(
             H.table(
@@ -121,7 +123,7 @@ def summary_section(modes: Mapping[str, Mapping[str, Any]], gate: GateResult | N
                             "not gated: " + row.get("detail", "")
                             if row["status"] == "skipped"
                             else row["status"],
-                            class_="bad" if row["status"] in ("regressed", "missing") else "ok",
+                            class_="bad" if row["status"] in ("regressed", "missing", "refused") else "ok",
                         ),
                     ]
                     for row in gate.rows
@@ -143,6 +145,97 @@ def summary_section(modes: Mapping[str, Mapping[str, Any]], gate: GateResult | N
             )
     parts.append(H.plot_div("summary"))
     return H.section("summary", "Summary per avoidance mode", *parts)
+
+
+#: the threat columns of the summary table (:func:`threat_cells`)
+THREAT_HEADERS = ("threatened (95 % Wilson)", "dodges / threatened", "feasible dodges / feasible")
+
+
+def threat_cells(m: Mapping[str, Any]) -> list[str]:
+    """The threat rate beside a mode's success count: threatened / trials with its Wilson interval,
+    the dodges among the threatened trials, and among those the physical limit calls feasible
+    (``–`` for trials written before the flag)."""
+    th = m.get("threatened")
+    if not isinstance(th, Mapping):
+        return ["–", "–", "–"]
+    lo, hi = th["ci95"]
+    rate = th["fraction"] or 0.0
+    return [
+        f"{th['count']} / {th['trials']} = {100 * rate:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]",
+        f"{th['successes']} / {th['count']}",
+        f"{th['feasible_successes']} / {th['feasible']}",
+    ]
+
+
+def threat_line(m: Mapping[str, Any]) -> str:
+    """``  threatened k/n (r %), dodged j/k`` for a mode's metrics (empty without the flag)."""
+    th = m.get("threatened")
+    if not isinstance(th, Mapping):
+        return ""
+    return (
+        f"  threatened {th['count']}/{th['trials']} ({100 * (th['fraction'] or 0.0):.0f} %), "
+        f"dodged {th['successes']}/{th['count']}, feasible dodged {th['feasible_successes']}/{th['feasible']}"
+    )
+
+
+def threat_warnings(modes: Mapping[str, Mapping[str, Any]]) -> list[H.Markup]:
+    """A warning line per mode whose threat rate is below :data:`~pipeline.report.metrics.THREAT_WARN`
+    (its success rate then says little about dodging) or whose trials do not record it."""
+    from pipeline.report.metrics import THREAT_WARN
+
+    out = []
+    for label, m in modes.items():
+        th = m.get("threatened")
+        if not isinstance(th, Mapping):
+            out.append(
+                H.tag("p", f"{label}: the trials do not record whether the arm was threatened.", class_="bad")
+            )
+        elif (th["fraction"] or 0.0) < THREAT_WARN:
+            out.append(
+                H.tag(
+                    "p",
+                    f"warning: {label}: only {th['count']} of {th['trials']} trials threatened the arm "
+                    f"({100 * (th['fraction'] or 0.0):.0f} % < {100 * THREAT_WARN:.0f} %): its success rate "
+                    "says little about dodging.",
+                    class_="bad",
+                )
+            )
+    return out
+
+
+def threat_section(modes: Mapping[str, Mapping[str, Any]], figs: dict[str, Any]) -> H.Markup | None:
+    """Success against the physical-limit margin (:mod:`pipeline.sim.threat`): per mode the
+    fraction of threatened trials dodged, by margin ``t_had − t_need`` [s] (a dodge with a
+    negative margin is ruled out by the arm's joint limits). None when no mode records margins."""
+    withm = {k: m for k, m in modes.items() if m.get("threat_margins")}
+    if not withm:
+        return None
+    figs["threat_margin"] = F.margin_figure(withm)
+    rows = []
+    for label, m in withm.items():
+        th = m["threatened"]
+        rows.append(
+            [
+                label,
+                f"{th['count']} / {th['trials']}",
+                f"{th['feasible']} / {th['count']}",
+                f"{th['feasible_successes']} / {th['feasible']}"
+                + (f" = {100 * th['feasible_successes'] / th['feasible']:.0f} %" if th["feasible"] else ""),
+            ]
+        )
+    return H.section(
+        "threat",
+        "Threat and the physical limit",
+        H.tag(
+            "p",
+            "A trial is threatened when the object's true path comes within contact of the arm's nominal "
+            "motion (the none mode's arm). Margin = the time the arm had (from the object's first frame to "
+            "its deepest penetration of the nominal arm) minus a lower bound of the time it needs to move "
+            "the threatened link that deep at its joint speed and acceleration limits; feasible: margin ≥ 0.",
+        ),
+        H.table(["avoidance", "threatened", "feasible / threatened", "dodged / feasible"], rows),
+        H.plot_div("threat_margin"),
+    )
 
 
 def links_section(modes: Mapping[str, Mapping[str, Any]], figs: dict[str, Any]) -> H.Markup | None:

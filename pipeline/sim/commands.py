@@ -112,6 +112,17 @@ def _reach_line(m: dict[str, Any]) -> str:
     )
 
 
+def _threat_line(m: dict[str, Any]) -> str:
+    """``; threatened k/n (r %), dodged j/k`` of a campaign's metrics (empty without the flag)."""
+    th = m.get("threatened")
+    if not isinstance(th, dict):
+        return ""
+    return (
+        f"; threatened {th['count']}/{th['trials']} ({100 * (th['fraction'] or 0.0):.0f} %), "
+        f"dodged {th['successes']}/{th['count']} (feasible {th['feasible_successes']}/{th['feasible']})"
+    )
+
+
 #: Called with the trial's ``.npz`` path and its result as each trial of a campaign is written.
 OnTrial = Callable[[Path, TrialResult], None]
 
@@ -137,6 +148,7 @@ class SimulateResult:
                 f"{mode:>12}: success {_fmt_ci(m)}; min clearance {1000 * mc['min']:.0f} mm "
                 f"(median {1000 * mc['median']:.0f} mm); saturated {1000 * m['time_saturated_mean']:.0f} ms/trial"
                 + _reach_line(m)
+                + _threat_line(m)
             )
         return [*out, *self.warnings, f"run folder: {self.out}"]
 

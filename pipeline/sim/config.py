@@ -83,7 +83,9 @@ class Scenario:
             self.elevation_deg[0] <= self.elevation_deg[1],
             f"scenario.elevation_deg must be [low, high], got {list(self.elevation_deg)}",
         )
-        require(self.object == "box" or self.boxes == 1, "scenario.object = 'ball' throws one ball (boxes = 1)")
+        require(
+            self.object == "box" or self.boxes == 1, "scenario.object = 'ball' throws one ball (boxes = 1)"
+        )
         require(self.boxes in (1, 2), f"scenario.boxes must be 1 or 2, got {self.boxes}")
         _range("scenario.box_delay", self.box_delay)
         _range("scenario.speed", self.speed)

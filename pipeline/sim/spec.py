@@ -60,7 +60,13 @@ BOX_LAUNCH_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(BoxLaunch))
 
 #: fields that ``trial/1`` params carry only when set (thrown objects): a sliding-box trial's
 #: params stay those written before them, so that its run folders still resume
-_OPTIONAL = {"launch_position": None, "launch_velocity": None, "object": "box", "meet_point": None, "meet_link": None}
+_OPTIONAL = {
+    "launch_position": None,
+    "launch_velocity": None,
+    "object": "box",
+    "meet_point": None,
+    "meet_link": None,
+}
 
 
 @dataclass(frozen=True)

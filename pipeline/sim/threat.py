@@ -88,7 +88,9 @@ def stopping_time(distance: float, speed: float, accel: float) -> float:
     return distance / speed + speed / (2.0 * accel)
 
 
-def nominal_joint_path(prep: Any, ctx: Any, spec: Any, times: np.ndarray, obstacles: tuple[str, ...]) -> np.ndarray:
+def nominal_joint_path(
+    prep: Any, ctx: Any, spec: Any, times: np.ndarray, obstacles: tuple[str, ...]
+) -> np.ndarray:
     """The arm's nominal joint path (T, 7) [rad] at ``times`` (T,) [s], increasing from 0.
 
     Hold: the home posture throughout. Reach: from the start posture, the controller of
@@ -233,7 +235,9 @@ def assess_threat(
     t_deep = float(t_steps[best_k])
     kr = int(rec_of_step[best_k])
     qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
-    need = limit_bound(sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg))
+    need = limit_bound(
+        sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg)
+    )
     had = t_deep - (float(launch[best_b]) + cfg.sensing.latency)
     return ThreatResult(
         True,

@@ -105,7 +105,9 @@ def sample_throw(
     for _ in range(tries):
         speed = float(rng.uniform(*sc.speed))
         side = sc.side if sc.side != "both" else ("left" if rng.random() < 0.5 else "right")
-        heading = (-90.0 if side == "left" else 90.0) + rng.uniform(-sc.heading_spread_deg, sc.heading_spread_deg)
+        heading = (-90.0 if side == "left" else 90.0) + rng.uniform(
+            -sc.heading_spread_deg, sc.heading_spread_deg
+        )
         el = math.radians(rng.uniform(*sc.elevation_deg))
         h = math.radians(heading)
         v_meet = speed * np.array([math.cos(el) * math.cos(h), math.cos(el) * math.sin(h), math.sin(el)])
