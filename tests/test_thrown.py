@@ -242,3 +242,26 @@ def test_threat_stats_and_the_gate() -> None:
     # dodges are counted among the threatened: unthreatened successes do not hide failed dodges
     bad = prof.rows({"modes": {"dynamic": mode(100, 90, 95, 80)}})
     assert bad[0]["status"] == "regressed" and bad[0]["value"] == pytest.approx(80 / 95)
+
+
+def test_reach_meets_any_link_the_object_can_reach(ctx) -> None:  # type: ignore[no-untyped-def]
+    from functools import partial
+
+    from pipeline.sim.reach import sample_reach
+    from pipeline.sim.threat import nominal_link_spheres
+    from pipeline.sim.trial import prepare
+
+    prep = prepare(ctx)
+    links = partial(nominal_link_spheres, prep, ctx.config.sensing)
+    plans = sample_reach(ctx.config, ctx.model, 12, 0, preset="thrown", links=links)
+    met = {p["meet_link"] for p in plans}
+    assert len(met) >= 3 and met <= set(prep.spheres.link_names) | {"link1"}  # not only the flange
+    # a sliding box with meet = "arm": only spheres whose bottom is below the box top + meet_height
+    cfg = ctx.config
+    arm = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, meet="arm"))
+    notes: list[str] = []
+    box_plans = sample_reach(arm, ctx.model, 6, 0, links=links, notes=notes)
+    z_max = cfg.box.size[2] + cfg.reach.meet_height
+    for p in box_plans:
+        if "meet_point" in p:
+            assert p["meet_point"][2] - 0.1 <= z_max  # sphere centre at most a link radius above

@@ -74,9 +74,10 @@ def sample_trials(
     :class:`~pipeline.seds.model.SedsModel` recording ``demo_starts``; ``starts`` (M, 3) a subset of
     them to draw from, e.g. the ones the arm can reach).
 
-    A thrown ball (``scenario.object = "ball"``, :mod:`pipeline.sim.thrown`): ``arm_points`` the
-    candidate meeting points on the arm (:func:`pipeline.sim.thrown.arm_meeting_points`; None: the
-    flange). ``notes``: lines about the sampling (e.g. reach trials whose meeting point could not
+    ``scenario.meet = "arm"``: ``arm_points`` the candidate meeting points on the arm — for a
+    thrown ball of the hold task :func:`pipeline.sim.thrown.arm_meeting_points`, for the reach task
+    a function of the start giving the links' spheres along the nominal motion
+    (:func:`pipeline.sim.threat.nominal_link_spheres`); None: the flange. ``notes``: lines about the sampling (e.g. reach trials whose meeting point could not
     be placed where the object can reach) are appended to it."""
     avoidance = AvoidanceMode.parse(avoidance)  # refuses an unknown mode, listing the valid ones
     if task not in TASKS:
@@ -84,7 +85,7 @@ def sample_trials(
     if task == "reach":
         if model is None:
             raise ConfigError("the reach task needs the model (its demo starts and nominal paths)")
-        plans = sample_reach(config, model, n, seed, preset, starts, notes=notes)
+        plans = sample_reach(config, model, n, seed, preset, starts, notes=notes, links=arm_points)
         return [
             TrialSpec(index=i, seed=seed, avoidance=avoidance, preset=preset or "paper", task="reach", **p)
             for i, p in enumerate(plans)

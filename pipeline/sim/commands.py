@@ -299,9 +299,20 @@ def warmup() -> list[str]:
 
 
 def _arm_points(ctx: TrialContext, preset: str | None, task: str) -> Any:
-    """The meeting points on the arm a thrown ball of the hold task is aimed at
-    (:func:`pipeline.sim.thrown.arm_meeting_points`); None for every other scenario."""
-    if task != "hold" or ctx.config.preset(preset).object != "ball":
+    """Where on the arm a scenario with ``meet = "arm"`` may meet it: for a thrown ball of the hold
+    task the links' points at the home posture (:func:`pipeline.sim.thrown.arm_meeting_points`), for
+    the reach task the links' spheres along the nominal motion from a start
+    (:func:`pipeline.sim.threat.nominal_link_spheres`); None for every other scenario."""
+    sc = ctx.config.preset(preset)
+    if sc.meet != "arm":
+        return None
+    if task == "reach":
+        from functools import partial
+
+        from pipeline.sim.threat import nominal_link_spheres
+
+        return partial(nominal_link_spheres, prepare(ctx), ctx.config.sensing)
+    if sc.object != "ball":
         return None
     from pipeline.sim.thrown import arm_meeting_points
 

@@ -50,6 +50,7 @@ __all__ = [
     "NOMINAL_DT",
     "box_travel_time",
     "choose_heading",
+    "choose_link_meeting",
     "choose_meeting",
     "demo_starts",
     "meeting_qualifies",
@@ -244,6 +245,40 @@ def _offset(rng: np.random.Generator, radius: float, d: int) -> np.ndarray:
     return v * radius * rng.random() ** (1.0 / d)
 
 
+def choose_link_meeting(
+    rng: np.random.Generator,
+    path: np.ndarray,
+    links: tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]],
+    fraction: tuple[float, float],
+    z_max: float,
+    target: np.ndarray,
+    tol: float,
+) -> tuple[int, np.ndarray, str] | None:
+    """A meeting point on any moving link along the nominal motion: ``links`` = (times (K,) [s],
+    sphere centres (K, S, 3) [m], radii (S,) [m], link names (S,)) of the arm's covering spheres
+    along it (:func:`pipeline.sim.threat.nominal_link_spheres`); the candidates are the spheres
+    at the samples on :func:`choose_meeting`'s part of the flange ``path`` whose lowest point is
+    at most ``z_max`` [m] high; a link drawn uniformly among those with candidates, then one of its
+    candidates. Returns (path index, sphere centre, link) or None when none qualifies."""
+    times, C, radii, names = links
+    part, _ = _meeting_part(path, fraction, math.inf, target, tol)
+    if part is None or not len(times):
+        return None
+    idx = np.clip(np.round(times / NOMINAL_DT).astype(np.int64), 0, len(path) - 1)
+    on = np.isin(idx, part)
+    ok = on[:, None] & (C[:, :, 2] - radii[None, :] <= z_max)
+    if not ok.any():
+        return None
+    cand_k, cand_s = np.nonzero(ok)
+    link_of = np.array(names, dtype=object)[cand_s]
+    ls = sorted(set(link_of))
+    pick = ls[int(rng.integers(len(ls)))]
+    rows = np.flatnonzero(link_of == pick)
+    j = int(rows[rng.integers(len(rows))])
+    k, sph = int(cand_k[j]), int(cand_s[j])
+    return int(idx[k]), C[k, sph].copy(), str(pick)
+
+
 def _reach_z_max(cfg: DodgeConfig, sc: Scenario) -> float:
     """How high [m] the scenario's object can meet the flange: a sliding box its top plus
     ``reach.meet_height``, a thrown ball anywhere."""
@@ -251,17 +286,27 @@ def _reach_z_max(cfg: DodgeConfig, sc: Scenario) -> float:
 
 
 def _ball_plan(
-    rng: np.random.Generator, cfg: DodgeConfig, sc: Scenario, path: np.ndarray, target: np.ndarray
+    rng: np.random.Generator,
+    cfg: DodgeConfig,
+    sc: Scenario,
+    path: np.ndarray,
+    target: np.ndarray,
+    meeting: tuple[int, np.ndarray, str] | None = None,
 ) -> dict[str, Any]:
-    """The meeting point on the nominal ``path`` and the throw through it (:mod:`pipeline.sim.thrown`),
-    launched at ``t_meet − T`` (at most the meeting time: the flight is shortened to it)."""
+    """The meeting point on the nominal ``path`` (or ``meeting``, on a link) and the throw through it
+    (:mod:`pipeline.sim.thrown`), launched at ``t_meet − T`` (at most the meeting time: the flight
+    is shortened to it)."""
     from pipeline.sim.thrown import sample_throw
 
     rc = cfg.reach
-    i_meet = choose_meeting(path, rng, rc.meet_fraction, math.inf, target, rc.tolerance)
+    if meeting is None:
+        i_meet = choose_meeting(path, rng, rc.meet_fraction, math.inf, target, rc.tolerance)
+        point = path[i_meet].copy()
+    else:
+        i_meet, point = meeting[0], np.asarray(meeting[1], float).copy()
     t_meet = i_meet * NOMINAL_DT
     dt = cfg.physics.timestep
-    plan = sample_throw(rng, sc, path[i_meet].copy(), cfg.ball.radius, dt, max_flight=max(t_meet, dt))
+    plan = sample_throw(rng, sc, point, cfg.ball.radius, dt, max_flight=max(t_meet, dt))
     T = plan.pop("flight")
     t_reach = time_to_reach(path, target, rc.tolerance)
     if not math.isfinite(t_reach):
@@ -279,17 +324,27 @@ def _ball_plan(
 
 
 def _box_plan(
-    rng: np.random.Generator, cfg: DodgeConfig, sc: Scenario, path: np.ndarray, target: np.ndarray
+    rng: np.random.Generator,
+    cfg: DodgeConfig,
+    sc: Scenario,
+    path: np.ndarray,
+    target: np.ndarray,
+    meeting: tuple[int, np.ndarray, str] | None = None,
 ) -> dict[str, Any]:
-    """The meeting point and the box's launch for one nominal ``path`` (T, 3) (module docstring)."""
+    """The meeting point and the box's launch for one nominal ``path`` (T, 3) (module docstring);
+    ``meeting`` (path index, point (3,) [m], link) a meeting point already chosen on a link
+    (:func:`choose_link_meeting`; None: on the flange's path, :func:`choose_meeting`)."""
     rc = cfg.reach
     if sc.object == "ball":
-        return _ball_plan(rng, cfg, sc, path, target)
-    i_meet = choose_meeting(
-        path, rng, rc.meet_fraction, cfg.box.size[2] + rc.meet_height, target, rc.tolerance
-    )
+        return _ball_plan(rng, cfg, sc, path, target, meeting)
+    if meeting is None:
+        i_meet = choose_meeting(
+            path, rng, rc.meet_fraction, cfg.box.size[2] + rc.meet_height, target, rc.tolerance
+        )
+        aim = path[i_meet, :2].copy()
+    else:
+        i_meet, aim = meeting[0], meeting[1][:2].copy()
     t_meet = i_meet * NOMINAL_DT
-    aim = path[i_meet, :2].copy()
     distance = float(rng.uniform(*sc.distance))
     decel = cfg.box.friction * GRAVITY
     speed = float(rng.uniform(*sc.speed))  # redrawn above the floor once the heading is known
@@ -332,6 +387,7 @@ def sample_reach(
     preset: str | None = None,
     starts: np.ndarray | None = None,
     notes: list[str] | None = None,
+    links: Any = None,
 ) -> list[dict[str, Any]]:
     """The reach fields of ``n`` trials' :class:`~pipeline.sim.campaign.TrialSpec` (``start``, the
     box and its timing, ``duration``, ``max_duration``); trial ``i`` depends only on
@@ -339,7 +395,10 @@ def sample_reach(
     all of :func:`demo_starts`, which raises :class:`ConfigError` when the model records none).
     ``notes``: when some trials' nominal paths have no point the object can reach (a sliding box:
     none low enough, :func:`meeting_qualifies`), one line saying how many is appended to it (their
-    meeting point is then the lowest point of the drawn part)."""
+    meeting point is then the lowest point of the drawn part). ``links``: with ``scenario.meet =
+    "arm"``, a function of a start (3,) giving the arm's covering spheres along its nominal motion
+    (:func:`pipeline.sim.threat.nominal_link_spheres`): the meeting point is then on any link
+    (:func:`choose_link_meeting`; None, or no link point qualifies: on the flange's path)."""
     S = demo_starts(model) if starts is None else np.atleast_2d(np.asarray(starts, float))
     sc = config.preset(preset)
     rngs = [np.random.default_rng(np.random.SeedSequence([seed, i, 13])) for i in range(n)]
@@ -355,9 +414,19 @@ def sample_reach(
     rc = config.reach
     for i, r in enumerate(rngs):
         path = _trim(paths[:, i], target)
-        if not meeting_qualifies(path, rc.meet_fraction, _reach_z_max(config, sc), target, rc.tolerance):
+        meeting = None
+        if sc.meet == "arm" and links is not None:
+            meeting = choose_link_meeting(
+                r, path, links(starts[i]), rc.meet_fraction, _reach_z_max(config, sc), target, rc.tolerance
+            )
+            if meeting is None:
+                unqualified.append(i)
+        elif not meeting_qualifies(path, rc.meet_fraction, _reach_z_max(config, sc), target, rc.tolerance):
             unqualified.append(i)
-        plan = _box_plan(r, config, sc, path, target)
+        plan = _box_plan(r, config, sc, path, target, meeting)
+        if meeting is not None:
+            plan["meet_link"] = meeting[2]
+            plan.setdefault("meet_point", tuple(float(v) for v in meeting[1]))
         out.append({"start": tuple(float(v) for v in starts[i]), **plan})
     if unqualified and notes is not None:
         notes.append(

@@ -35,7 +35,14 @@ import numpy as np
 
 from pipeline.avoidance.modes import AvoidanceMode
 
-__all__ = ["ThreatResult", "assess_threat", "limit_bound", "nominal_joint_path", "stopping_time"]
+__all__ = [
+    "ThreatResult",
+    "assess_threat",
+    "limit_bound",
+    "nominal_joint_path",
+    "nominal_link_spheres",
+    "stopping_time",
+]
 
 #: [m] extra slack of the bounding-sphere pre-filter (covers a link's motion between samples)
 _SLACK = 0.02
@@ -114,6 +121,39 @@ def nominal_joint_path(
         assert ctrl.q_ref is not None
         q = ctrl.q_ref.copy()
     return out
+
+
+def nominal_link_spheres(
+    prep: Any, sensing: Any, start: np.ndarray, dt: float = 0.01, horizon: float = 30.0, tol: float = 0.002
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """The arm's covering spheres along the nominal reach from ``start`` (3,) [m]: times (K,) [s]
+    every ``dt``, centres (K, S, 3) [m, world], radii (S,) [m] and link names (S,) of
+    :class:`~pipeline.sim.wholearm.ArmSpheres`; the motion of :func:`nominal_joint_path` (the
+    ``none`` mode's controller with an ideal servo) until the flange is within ``tol`` of the
+    target or ``horizon`` has passed."""
+    from pipeline.sim.controller import Controller
+    from pipeline.sim.reach import start_posture
+
+    sc = prep.scene
+    m = sc.model
+    ctrl = Controller(prep, AvoidanceMode.NONE, sensing, dt, ("box",))
+    q = start_posture(sc, np.asarray(start, float), prep.q_home)
+    sp = prep.spheres.spheres
+    body = sp[:, 0].astype(np.int64)
+    d = mujoco.MjData(m)
+    out, times = [], []
+    for k in range(round(horizon / dt) + 1):
+        d.qpos[sc.qadr] = q
+        mujoco.mj_kinematics(m, d)
+        out.append(d.xpos[body] + np.einsum("sij,sj->si", d.xmat[body].reshape(-1, 3, 3), sp[:, 2:5]))
+        times.append(k * dt)
+        if np.linalg.norm(d.site_xpos[sc.site] - prep.target) <= tol:
+            break
+        ctrl.tick(k * dt, q)
+        assert ctrl.q_ref is not None
+        q = ctrl.q_ref.copy()
+    names = tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, int(b)) or str(b) for b in body)
+    return np.array(times), np.array(out), sp[:, 5].copy(), names
 
 
 def _joint_speeds(q: np.ndarray, dt: float) -> np.ndarray:
