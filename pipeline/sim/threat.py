@@ -231,11 +231,36 @@ def assess_threat(
         centres[k] = d.geom_xpos[moving]
     move = 0.0 if static else 2.0 * every * dt  # [m] a link at <= 2 m/s between two samples
     rec_of_step = np.minimum(np.arange(S) // every, len(t_rec) - 1)
-    best = math.inf
-    best_geom, best_k, best_b = -1, -1, 0
-    best_pt = np.zeros(3)
-    first_hit: float | None = None
     fromto = np.zeros(6)
+    state: dict[str, Any] = {"best": math.inf, "geom": -1, "k": -1, "b": 0, "pt": np.zeros(3), "first": None}
+    b = 0
+    gap = np.zeros((0, len(moving)))
+
+    def self_dist(s: int, j: int) -> float:
+        """Smallest signed distance of the nominal arm's near geoms to object ``b`` at step ``s``
+        (row ``j`` of ``gap``); updates the first contact and the deepest penetration."""
+        if static:
+            q = q_rec[0]
+        else:  # the nominal posture at this step (linear between the record samples)
+            k0 = min(s // every, len(t_rec) - 1)
+            k1 = min(k0 + 1, len(t_rec) - 1)
+            w = (s - k0 * every) / every if k1 > k0 else 0.0
+            q = (1.0 - w) * q_rec[k0] + w * q_rec[k1]
+        d.qpos[sc.qadr] = q
+        for bb in range(nb):
+            d.qpos[qadrs[bb] : qadrs[bb] + 7] = poses[s, bb]
+        mujoco.mj_kinematics(m, d)
+        low = math.inf
+        for gi in np.flatnonzero(gap[j] <= reach_cut):
+            g = int(moving[gi])
+            dist = mujoco.mj_geomDistance(m, d, g, geoms[b], reach_cut + 0.05, fromto)
+            low = min(low, dist)
+            if dist <= tc.margin and (state["first"] is None or t_steps[s] < state["first"]):
+                state["first"] = float(t_steps[s])
+            if dist < state["best"]:
+                state.update(best=float(dist), geom=g, k=s, b=b, pt=fromto[:3].copy())
+        return low
+
     for b in range(nb):
         launched = t_steps >= launch[b] - 1e-12
         idx = np.flatnonzero(launched)
@@ -246,27 +271,25 @@ def assess_threat(
         gap = np.linalg.norm(P[:, None, :] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
         gap -= move
         near = np.flatnonzero(np.min(gap, axis=1) <= reach_cut)
-        for j in near:
-            s = int(idx[j])
-            if static:
-                q = q_rec[0]
-            else:  # the nominal posture at this step (linear between the record samples)
-                k0 = min(s // every, len(t_rec) - 1)
-                k1 = min(k0 + 1, len(t_rec) - 1)
-                w = (s - k0 * every) / every if k1 > k0 else 0.0
-                q = (1.0 - w) * q_rec[k0] + w * q_rec[k1]
-            d.qpos[sc.qadr] = q
-            for bb in range(nb):
-                d.qpos[qadrs[bb] : qadrs[bb] + 7] = poses[s, bb]
-            mujoco.mj_kinematics(m, d)
-            for gi in np.flatnonzero(gap[j] <= reach_cut):
-                g = int(moving[gi])
-                dist = mujoco.mj_geomDistance(m, d, g, geoms[b], reach_cut + 0.05, fromto)
-                if dist <= tc.margin and (first_hit is None or t_steps[s] < first_hit):
-                    first_hit = float(t_steps[s])
-                if dist < best:
-                    best, best_geom, best_k, best_b = float(dist), g, s, b
-                    best_pt = fromto[:3].copy()
+        if near.size == 0:
+            continue
+        # coarse to fine: every `every`-th near step first; a step between two samples is only
+        # evaluated where a sample is within margin + (object speed + 2 m/s) x spacing (Lipschitz)
+        vel = np.linalg.norm(np.diff(poses[:, b, :3], axis=0), axis=1) / dt if S > 1 else np.zeros(1)
+        v_max = float(np.max(vel)) + 2.0 if vel.size else 2.0
+        coarse = near[idx[near] % every == 0]
+        fine: set[int] = set()
+        for j in coarse:
+            dist = self_dist(int(idx[j]), j)
+            if dist <= tc.margin + v_max * every * dt:
+                s0 = int(idx[j])
+                fine.update(range(s0 - every + 1, s0 + every))
+        near_steps = set(int(v) for v in idx[near]) - set(int(v) for v in idx[coarse])
+        pos_of = {int(v): jj for jj, v in enumerate(idx)}
+        for s_ in sorted(fine & near_steps):
+            self_dist(s_, pos_of[s_])
+    best, best_geom, best_k, best_b = state["best"], state["geom"], state["k"], state["b"]
+    best_pt, first_hit = state["pt"], state["first"]
     if first_hit is None or best_geom < 0:
         return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
     body = int(m.geom_bodyid[best_geom])
