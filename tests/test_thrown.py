@@ -265,3 +265,17 @@ def test_reach_meets_any_link_the_object_can_reach(ctx) -> None:  # type: ignore
     for p in box_plans:
         if "meet_point" in p:
             assert p["meet_point"][2] - 0.1 <= z_max  # sphere centre at most a link radius above
+
+
+def test_zonotope_speed_is_the_largest_point_speed() -> None:
+    from pipeline.sim.threat import _SIGNS, _zonotope_radius
+
+    rng = np.random.default_rng(1)
+    M = rng.standard_normal((3, 7))
+    v = _zonotope_radius(M)
+    # no joint-rate vector in the box moves the point faster, and a vertex reaches it
+    s = rng.uniform(-1.0, 1.0, (5000, 7))
+    assert np.max(np.linalg.norm(s @ M.T, axis=1)) <= v + 1e-12
+    assert np.isclose(v, np.max(np.linalg.norm(_SIGNS @ M.T, axis=1)))
+    assert v <= np.linalg.norm(M, axis=0).sum() + 1e-12  # never above the sum of the column norms
+    assert len({tuple(r) for r in _SIGNS}) == 128

@@ -15,9 +15,11 @@ The physical limit (:func:`limit_bound`) of a threatened trial: the link must ha
 least the deepest penetration ``δ`` of the nominal arm into the object (moving a body by ``s``
 changes its distance to another by at most ``s``) by the time ``t_deep`` of that penetration,
 starting from the nominal motion when the object is first seen (its launch plus the tracker's
-latency). With the link point's speed bounded by ``V = Σ_i |J_i| (q̇max_i + |q̇nom_i|)`` and its
-acceleration by ``A = Σ_i |J_i| q̈max_i`` (``J_i`` the columns of the point's position Jacobian at
-the nominal posture; ``q̈max`` = ``[threat] joint_accel_deg``), the time it needs is at least
+latency). With the link point's speed bounded by ``V = max_s |Σ_i J_i (q̇max_i + |q̇nom_i|) s_i|``
+and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vectors ``s ∈ {−1, 1}⁷``
+(the exact largest point speed over the box of joint rates: the farthest vertex of its zonotope;
+``J_i`` the columns of the point's position Jacobian at the nominal posture; ``q̈max`` =
+``[threat] joint_accel_deg``), the time it needs is at least
 ``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
 ``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
 when it is ≥ 0. It is a lower bound in the local-Jacobian sense (the Jacobian at the nominal
@@ -163,6 +165,17 @@ def _joint_speeds(q: np.ndarray, dt: float) -> np.ndarray:
     return np.abs(np.gradient(q, dt, axis=0))
 
 
+#: every sign vector of 7 joints (128, 7): the vertices of the joint-rate box
+_SIGNS = np.array(np.meshgrid(*[[-1.0, 1.0]] * 7, indexing="ij")).reshape(7, -1).T
+
+
+def _zonotope_radius(M: np.ndarray) -> float:
+    """The largest ``|M s|`` over ``s`` in the unit box [−1, 1]⁷: the fastest the point can move
+    when each joint ``i`` may go at most at the rate that scales column ``i`` of ``M`` (3, 7)
+    (the box's image is a zonotope, its farthest point a vertex)."""
+    return float(np.max(np.linalg.norm(_SIGNS @ M.T, axis=1)))
+
+
 def limit_bound(
     scene: Any,
     q: np.ndarray,
@@ -183,9 +196,9 @@ def limit_bound(
     mujoco.mj_comPos(m, d)
     jp = np.zeros((3, m.nv))
     mujoco.mj_jac(m, d, jp, None, np.asarray(point, float), int(body))
-    cols = np.linalg.norm(jp[:, scene.dadr], axis=0)
-    v = float(cols @ (np.asarray(qdot_max, float) + np.abs(qdot_nominal)))
-    a = float(cols.sum() * qddot_max)
+    Jp = jp[:, scene.dadr]
+    v = _zonotope_radius(Jp * (np.asarray(qdot_max, float) + np.abs(qdot_nominal))[None, :])
+    a = _zonotope_radius(Jp * float(qddot_max))
     return stopping_time(depth, v, a)
 
 
