@@ -279,3 +279,27 @@ def test_zonotope_speed_is_the_largest_point_speed() -> None:
     assert np.isclose(v, np.max(np.linalg.norm(_SIGNS @ M.T, axis=1)))
     assert v <= np.linalg.norm(M, axis=0).sum() + 1e-12  # never above the sum of the column norms
     assert len({tuple(r) for r in _SIGNS}) == 128
+
+
+def test_report_puts_the_threat_rate_beside_the_successes_and_warns_below_70_percent() -> None:
+    from pipeline.report.sections import threat_cells, threat_warnings
+
+    def mode(count: int) -> dict:
+        return {
+            "threatened": {
+                "count": count,
+                "trials": 20,
+                "fraction": count / 20,
+                "ci95": [0.5, 0.9],
+                "successes": count - 1,
+                "feasible": count - 2,
+                "feasible_successes": count - 3,
+            }
+        }
+
+    cells = threat_cells(mode(13))
+    assert cells[0].startswith("13 / 20 = 65 %") and cells[1] == "12 / 13" and cells[2] == "10 / 11"
+    assert threat_cells({}) == ["–", "–", "–"]
+    warned = threat_warnings({"dynamic": mode(13), "none": mode(15)})  # 65 % and 75 %
+    assert len(warned) == 1 and "dynamic" in str(warned[0]) and "65 %" in str(warned[0])
+    assert "do not record" in str(threat_warnings({"old": {}})[0])
