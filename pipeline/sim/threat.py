@@ -202,6 +202,90 @@ def limit_bound(
     return stopping_time(depth, v, a)
 
 
+class _Sweep:
+    """The signed distances of :func:`assess_threat`: the nominal arm (postures ``q_rec`` every
+    ``every`` steps; ``static``: one posture) against the objects' ``poses``; it keeps the first
+    step at or below ``margin`` (:attr:`first` [s]) and the deepest penetration (:attr:`best` [m],
+    its geom, step, object and the point on the link)."""
+
+    def __init__(
+        self,
+        m: Any,
+        sc: Any,
+        poses: np.ndarray,
+        q_rec: np.ndarray,
+        every: int,
+        static: bool,
+        margin: float,
+        cut: float,
+        moving: np.ndarray,
+        geoms: list[int],
+        qadrs: list[int],
+    ) -> None:
+        self.m, self.sc, self.poses, self.q_rec, self.every = m, sc, poses, q_rec, every
+        self.static, self.margin, self.cut, self.moving = static, margin, cut, moving
+        self.geoms, self.qadrs = geoms, qadrs
+        self.d = mujoco.MjData(m)
+        self.dt = 0.0
+        self.fromto = np.zeros(6)
+        self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
+        self.pt = np.zeros(3)
+        self.first: float | None = None
+
+    def _posture(self, s: int) -> np.ndarray:
+        """The nominal posture at step ``s`` (linear between the record samples)."""
+        q_rec, every = self.q_rec, self.every
+        if self.static:
+            return q_rec[0]
+        k0 = min(s // every, len(q_rec) - 1)
+        k1 = min(k0 + 1, len(q_rec) - 1)
+        w = (s - k0 * every) / every if k1 > k0 else 0.0
+        return (1.0 - w) * q_rec[k0] + w * q_rec[k1]
+
+    def at(self, s: int, b: int, gaps: np.ndarray) -> float:
+        """Smallest signed distance [m] at step ``s`` of object ``b`` to the moving geoms whose
+        pre-filter gap ``gaps`` (G,) is within the cut."""
+        m, d, sc = self.m, self.d, self.sc
+        d.qpos[sc.qadr] = self._posture(s)
+        for bb, a in enumerate(self.qadrs):
+            d.qpos[a : a + 7] = self.poses[s, bb]
+        mujoco.mj_kinematics(m, d)
+        low = math.inf
+        for gi in np.flatnonzero(gaps <= self.cut):
+            g = int(self.moving[gi])
+            dist = mujoco.mj_geomDistance(m, d, g, self.geoms[b], self.cut + 0.05, self.fromto)
+            low = min(low, dist)
+            t = s * self.dt
+            if dist <= self.margin and (self.first is None or t < self.first):
+                self.first = float(t)
+            if dist < self.best:
+                self.best, self.geom, self.k, self.b = float(dist), g, s, b
+                self.pt = self.fromto[:3].copy()
+        return low
+
+    def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
+        """Sweep object ``b`` over the steps ``idx`` (its launched steps; ``gap`` (n, G) [m] the
+        pre-filter's bounding-sphere gaps): coarse to fine, every ``every``-th step near the arm
+        first, the steps between two samples only where a sample is within ``margin + (object
+        speed + 2 m/s) x spacing`` (a Lipschitz bound: nothing between can come closer)."""
+        self.dt = dt
+        near = np.flatnonzero(np.min(gap, axis=1) <= self.cut)
+        if near.size == 0:
+            return
+        every = self.every
+        vel = np.linalg.norm(np.diff(self.poses[:, b, :3], axis=0), axis=1) / dt
+        v_max = (float(np.max(vel)) if vel.size else 0.0) + 2.0
+        coarse = near[idx[near] % every == 0]
+        fine: set[int] = set()
+        for j in coarse:
+            if self.at(int(idx[j]), b, gap[j]) <= self.margin + v_max * every * dt:
+                s0 = int(idx[j])
+                fine.update(range(s0 - every + 1, s0 + every))
+        row = {int(v): jj for jj, v in enumerate(idx)}
+        for s in sorted(fine & (set(int(v) for v in idx[near]) - set(int(v) for v in idx[coarse]))):
+            self.at(s, b, gap[row[s]])
+
+
 def assess_threat(
     prep: Any,
     ctx: Any,
@@ -231,7 +315,7 @@ def assess_threat(
     moving = np.asarray(sc.moving_geoms, dtype=np.int64)
     geoms = [sc.box_geom if k == 0 else sc.boxes[k][1] for k in range(nb)]
     qadrs = [sc.box_qadr if k == 0 else sc.boxes[k][2] for k in range(nb)]
-    d = mujoco.MjData(m)
+    d = mujoco.MjData(m)  # the pre-filter's kinematics
     rb = m.geom_rbound
     reach_cut = tc.margin + _SLACK
     # the nominal arm's geom centres at the record samples (the pre-filter's reference)
@@ -244,65 +328,15 @@ def assess_threat(
         centres[k] = d.geom_xpos[moving]
     move = 0.0 if static else 2.0 * every * dt  # [m] a link at <= 2 m/s between two samples
     rec_of_step = np.minimum(np.arange(S) // every, len(t_rec) - 1)
-    fromto = np.zeros(6)
-    state: dict[str, Any] = {"best": math.inf, "geom": -1, "k": -1, "b": 0, "pt": np.zeros(3), "first": None}
-    b = 0
-    gap = np.zeros((0, len(moving)))
-
-    def self_dist(s: int, j: int) -> float:
-        """Smallest signed distance of the nominal arm's near geoms to object ``b`` at step ``s``
-        (row ``j`` of ``gap``); updates the first contact and the deepest penetration."""
-        if static:
-            q = q_rec[0]
-        else:  # the nominal posture at this step (linear between the record samples)
-            k0 = min(s // every, len(t_rec) - 1)
-            k1 = min(k0 + 1, len(t_rec) - 1)
-            w = (s - k0 * every) / every if k1 > k0 else 0.0
-            q = (1.0 - w) * q_rec[k0] + w * q_rec[k1]
-        d.qpos[sc.qadr] = q
-        for bb in range(nb):
-            d.qpos[qadrs[bb] : qadrs[bb] + 7] = poses[s, bb]
-        mujoco.mj_kinematics(m, d)
-        low = math.inf
-        for gi in np.flatnonzero(gap[j] <= reach_cut):
-            g = int(moving[gi])
-            dist = mujoco.mj_geomDistance(m, d, g, geoms[b], reach_cut + 0.05, fromto)
-            low = min(low, dist)
-            if dist <= tc.margin and (state["first"] is None or t_steps[s] < state["first"]):
-                state["first"] = float(t_steps[s])
-            if dist < state["best"]:
-                state.update(best=float(dist), geom=g, k=s, b=b, pt=fromto[:3].copy())
-        return low
-
+    sw = _Sweep(m, sc, poses, q_rec, every, static, tc.margin, reach_cut, moving, geoms, qadrs)
     for b in range(nb):
-        launched = t_steps >= launch[b] - 1e-12
-        idx = np.flatnonzero(launched)
+        idx = np.flatnonzero(t_steps >= launch[b] - 1e-12)
         if idx.size == 0:
             continue
-        P = poses[idx, b, :3]
         C = centres[0 if static else rec_of_step[idx]]  # (n, G, 3) or (G, 3)
-        gap = np.linalg.norm(P[:, None, :] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
-        gap -= move
-        near = np.flatnonzero(np.min(gap, axis=1) <= reach_cut)
-        if near.size == 0:
-            continue
-        # coarse to fine: every `every`-th near step first; a step between two samples is only
-        # evaluated where a sample is within margin + (object speed + 2 m/s) x spacing (Lipschitz)
-        vel = np.linalg.norm(np.diff(poses[:, b, :3], axis=0), axis=1) / dt if S > 1 else np.zeros(1)
-        v_max = float(np.max(vel)) + 2.0 if vel.size else 2.0
-        coarse = near[idx[near] % every == 0]
-        fine: set[int] = set()
-        for j in coarse:
-            dist = self_dist(int(idx[j]), j)
-            if dist <= tc.margin + v_max * every * dt:
-                s0 = int(idx[j])
-                fine.update(range(s0 - every + 1, s0 + every))
-        near_steps = set(int(v) for v in idx[near]) - set(int(v) for v in idx[coarse])
-        pos_of = {int(v): jj for jj, v in enumerate(idx)}
-        for s_ in sorted(fine & near_steps):
-            self_dist(s_, pos_of[s_])
-    best, best_geom, best_k, best_b = state["best"], state["geom"], state["k"], state["b"]
-    best_pt, first_hit = state["pt"], state["first"]
+        gap = np.linalg.norm(poses[idx, b, None, :3] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
+        sw.object(b, idx, gap - move, dt)
+    best, best_geom, best_k, best_b, best_pt, first_hit = sw.best, sw.geom, sw.k, sw.b, sw.pt, sw.first
     if first_hit is None or best_geom < 0:
         return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
     body = int(m.geom_bodyid[best_geom])
