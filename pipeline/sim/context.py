@@ -33,7 +33,7 @@ from pipeline.sim.envelope import BoxEnvelope, box_envelope
 from pipeline.sim.posture import choose_posture
 from pipeline.sim.scene import Scene, advance_reference, arm_contact, build_scene, obstacle_contact
 from pipeline.sim.sensing import BoxSensing
-from pipeline.sim.tracking import predict_state
+from pipeline.sim.tracking import predict_motion, predict_state
 from pipeline.sim.wholearm import (
     WI_LEN,
     ArmSpheres,
@@ -525,6 +525,7 @@ def _warmup(prep: Prepared) -> None:
     box[3] = 1.0
     est = np.zeros(B_LEN)
     predict_state(box, 0.001, est)
+    predict_motion(box, 0.001, 0.04, 0.02, 0.0, est)  # a thrown ball's motion model
     ds = slice(int(sc.dadr[0]), int(sc.dadr[0]) + 7) if np.all(np.diff(sc.dadr) == 1) else sc.dadr
     qs = slice(int(sc.qadr[0]), int(sc.qadr[0]) + 7) if np.all(np.diff(sc.qadr) == 1) else sc.qadr
     arm = tuple(prep.arm_arrays(d))
