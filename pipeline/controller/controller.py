@@ -23,6 +23,7 @@ One tick of :meth:`Controller.command` for a :class:`~pipeline.controller.api.Jo
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from typing import Any
@@ -34,7 +35,7 @@ from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
 from pipeline.controller.layout import B_AT, B_LEN, O_AT, P_AT
 from pipeline.controller.tick import TickBuffers, advance_reference, arm_tick, boxes_tick
-from pipeline.controller.tracking import BoxTracker, TrackerConfig, predict_state
+from pipeline.controller.tracking import BoxTracker, TrackerConfig, predict_motion, predict_state
 from pipeline.controller.wholearm import WI_SLACK
 from pipeline.errors import DataError
 
@@ -80,6 +81,7 @@ class ObstacleFilter:
     _ORDER = np.array([0, 1, 2, 6, 7, 8, 9, 3, 4, 5, 10, 11, 12])
 
     def __init__(self, config: TrackerConfig) -> None:
+        self.config = config
         self._kf = BoxTracker(config)
         self.state = np.zeros(B_LEN)
         self.state[B_AT.q] = 1.0
@@ -181,9 +183,12 @@ class Controller:
         self._predict = bool(sensing.predict)
         self._hold_after = float(sensing.hold_after)
         tc = tracker_config(sensing)
+        ball = getattr(prep, "ball_radius", None)
+        # a thrown ball (the first object): the filter's motion model knows gravity in flight
+        self._ground = [math.nan if ball is None or k > 0 else float(ball) for k in range(len(self._names))]
         self._tracked = [
             _Tracked(
-                tc,
+                tc if math.isnan(self._ground[k]) else dataclasses.replace(tc, ground_height=self._ground[k]),
                 RestDetector(
                     sensing.rest_window,
                     sensing.rest_tolerance,
@@ -191,7 +196,7 @@ class Controller:
                     sensing.rest_min_span,
                 ),
             )
-            for _ in self._names
+            for k in range(len(self._names))
         ]
         self.estimates = np.zeros((len(self._names), B_LEN))
         self._pts = [int(b) for b in prep.points]
@@ -300,7 +305,7 @@ class Controller:
         """Whether obstacle ``k`` has been seen (a frame fused)."""
         return math.isfinite(self._tracked[k].stamp)
 
-    def _estimate(self, t: float, tr: _Tracked) -> np.ndarray:
+    def _estimate(self, t: float, tr: _Tracked, ground: float = math.nan) -> np.ndarray:
         if tr.truth or not math.isfinite(tr.stamp):
             return tr.state
         f = tr.filter
@@ -313,12 +318,17 @@ class Controller:
             return s
         if self._predict:
             dt = t - f.time
-            if dt > self._hold_after:  # lost: held where it was predicted to be then, at rest
-                predict_state(f.state, self._hold_after, tr.predicted)
+            held = dt > self._hold_after
+            if held:  # lost: held where it was predicted to be then, at rest
+                dt = self._hold_after
+            if math.isnan(ground):
+                predict_state(f.state, dt, tr.predicted)
+            else:  # a ball: gravity while it flies, the table's friction while it slides
+                cfg = tr.filter.config
+                predict_motion(f.state, dt, ground, cfg.flight_margin, cfg.slide_decel, tr.predicted)
+            if held:
                 tr.predicted[B_AT.v : B_AT.v + 3] = 0.0
                 tr.predicted[B_AT.w : B_AT.w + 3] = 0.0
-                return tr.predicted
-            predict_state(f.state, dt, tr.predicted)
             return tr.predicted
         return f.state
 
@@ -330,7 +340,7 @@ class Controller:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         for k, tr in enumerate(self._tracked):
-            self.estimates[k] = self._estimate(t, tr)
+            self.estimates[k] = self._estimate(t, tr, self._ground[k])
         mujoco.mj_jacSite(m, d, self._J, None, self._site)
         for c in range(self._Xc.shape[0]):
             b = self._pts[c]

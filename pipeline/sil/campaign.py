@@ -36,7 +36,7 @@ from pipeline.sil.remote import RemoteController
 from pipeline.sim.context import TrialContext, prepare
 from pipeline.sim.reach import reach_nominal
 from pipeline.sim.spec import TrialSpec
-from pipeline.sim.trial import Plant, TrialResult, run_in_process
+from pipeline.sim.trial import Plant, TrialResult, run_in_process, threat_fields
 
 __all__ = ["TRANSPORTS", "SilRunner", "SilRunners", "run_realtime", "sil_trials"]
 
@@ -274,9 +274,10 @@ def sil_trials(
 def _one(
     ctx: TrialContext, spec: TrialSpec, remote: RemoteController, transport: str, lockstep: bool
 ) -> TrialResult:
-    prep = prepare(ctx, n_boxes=len(spec.boxes()))
+    ball = spec.object == "ball"
+    prep = prepare(ctx, n_boxes=len(spec.boxes()), ball=ball)
     plant = Plant(spec, ctx.config, prep)
-    remote.reset(spec.index, plant.obstacle_names)
+    remote.reset(spec.index, plant.obstacle_names, ball)
     period_error: list[float] = []
     if lockstep:
         run_in_process(plant, remote)
@@ -286,6 +287,7 @@ def _one(
     if plant.reach:
         arrays["nominal"] = reach_nominal(ctx, spec.start)
     summary = plant.summary(remote)
+    summary.update(threat_fields(plant, ctx))
     summary["sil"] = {
         "transport": transport,
         "lockstep": lockstep,

@@ -224,8 +224,8 @@ def serve_node(
                 )
                 sys.setswitchinterval(SWITCH_INTERVAL_S)
 
-        def make(names: tuple[str, ...], c: Controller | None = None) -> Any:
-            c = c if c is not None else build_controller(ctx, mode, names)
+        def make(names: tuple[str, ...], c: Controller | None = None, ball: bool = False) -> Any:
+            c = c if c is not None else build_controller(ctx, mode, names, ball=ball)
             if tele is None and ack is None and view is None:
                 return c
             return HostedController(c, tele.publish if tele else None, ack.publish if ack else None, view)
@@ -236,12 +236,12 @@ def serve_node(
 
             def on_reset(rx: Received) -> None:
                 try:
-                    trial, names = protocol.decode_reset(rx.payload)
-                    node.reset(make(names))
+                    trial, names, ball = protocol.decode_reset(rx.payload)
+                    node.reset(make(names, ball=ball))
                 except DataError as e:
                     node.counts[f"bad_reset: {e}"] += 1
                     return
-                ready_pub.publish(protocol.encode_reset(trial, names))
+                ready_pub.publish(protocol.encode_reset(trial, names, ball))
 
             subs.append(tr.subscribe(protocol.TOPIC_RESET, protocol.STRING, on_reset))
         if signals:

@@ -24,7 +24,7 @@ from pipeline.sil.campaign import _stats, run_realtime
 from pipeline.sil.remote import RemoteController
 from pipeline.sim.campaign import sample_trials
 from pipeline.sim.context import TrialContext, prepare
-from pipeline.sim.trial import Plant, box_name
+from pipeline.sim.trial import Plant, box_name, threat_fields
 
 __all__ = ["plant_live_view", "run_plant"]
 
@@ -92,9 +92,10 @@ def run_plant(
             for spec in specs:
                 if stop.is_set():
                     break
-                prep = prepare(ctx, n_boxes=len(spec.boxes()))
+                ball = spec.object == "ball"
+                prep = prepare(ctx, n_boxes=len(spec.boxes()), ball=ball)
                 plant = Plant(spec, ctx.config, prep)
-                remote.reset(spec.index, plant.obstacle_names)
+                remote.reset(spec.index, plant.obstacle_names, ball)
                 period_error: list[float] = []
                 hook = (
                     (lambda p: view.offer(_snapshot(p, ctx.envelope)) if view.due() else None)
@@ -103,6 +104,7 @@ def run_plant(
                 )
                 run_realtime(plant, remote, period_error, on_step=hook, stop=stop)
                 summary = plant.summary(remote)
+                summary.update(threat_fields(plant, ctx))
                 summary["sil"] = {
                     "commands": remote.ticks,
                     "missed_deadlines": remote.missed,

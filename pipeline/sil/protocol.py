@@ -3,7 +3,7 @@
 A lab's node never needs them; a SIL campaign does, to run many trials against one node process
 and to write trial files with everything the in-process host records:
 
-- ``sil/reset`` (``std_msgs/msg/String``, JSON ``{"trial": i, "obstacles": [names]}``): the plant
+- ``sil/reset`` (``std_msgs/msg/String``, JSON ``{"trial": i, "obstacles": [names], "ball": bool}``): the plant
   starts a new trial; the node builds a fresh controller (filters, reference) for those obstacles
   and forgets its watchdog state, then answers ``sil/ready`` (same JSON) once it is ready;
 - ``dodge/telemetry`` (``std_msgs/msg/Float64MultiArray``), one per command, published before
@@ -71,15 +71,17 @@ def encode_reset(trial: int, obstacles: tuple[str, ...]) -> bytes:
     )
 
 
-def decode_reset(data: bytes) -> tuple[int, tuple[str, ...]]:
-    """``(trial, obstacles)`` of a ``sil/reset`` or ``sil/ready`` message."""
+def decode_reset(data: bytes) -> tuple[int, tuple[str, ...], bool]:
+    """``(trial, obstacles, ball)`` of a ``sil/reset`` or ``sil/ready`` message (``ball``: the first
+    obstacle is a thrown ball)."""
     msg = messages.deserialize(data, STRING)
     try:
         obj: Any = json.loads(msg.data)
         trial, names = int(obj["trial"]), tuple(str(n) for n in obj["obstacles"])
-    except (ValueError, KeyError, TypeError) as e:
+        ball = bool(obj.get("ball", False))
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
         raise DataError(f"{TOPIC_RESET}: not a reset message ({e})") from None
-    return trial, names
+    return trial, names, ball
 
 
 def encode_telemetry(values: np.ndarray) -> bytes:

@@ -138,7 +138,7 @@ class RemoteController:
 
     def _on_ready(self, rx: Received) -> None:
         try:
-            trial, _ = protocol.decode_reset(rx.payload)
+            trial, _, _ = protocol.decode_reset(rx.payload)
         except DataError:
             return
         with self._cond:
@@ -154,7 +154,7 @@ class RemoteController:
     def obstacles(self) -> tuple[str, ...]:
         return self._names
 
-    def reset(self, trial: int, obstacles: tuple[str, ...]) -> None:
+    def reset(self, trial: int, obstacles: tuple[str, ...], ball: bool = False) -> None:
         """Start trial ``trial`` tracking ``obstacles``: the node builds a fresh controller; returns
         once it says it is ready (:class:`RemoteTimeout` after ``timeout``)."""
         self._names = tuple(obstacles)
@@ -166,7 +166,7 @@ class RemoteController:
             self._acks.clear()
             self._waiting.clear()
         while True:  # the reset is repeated until answered: a late subscriber may miss the first
-            self._reset_pub.publish(protocol.encode_reset(trial, self._names))
+            self._reset_pub.publish(protocol.encode_reset(trial, self._names, ball))
             with self._cond:
                 if self._cond.wait_for(lambda: trial in self._ready, timeout=0.05):
                     return

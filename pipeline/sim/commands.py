@@ -164,6 +164,17 @@ def _reach_line(m: dict[str, Any]) -> str:
     )
 
 
+def _threat_line(m: dict[str, Any]) -> str:
+    """``; threatened k/n (r %), dodged j/k`` of a campaign's metrics (empty without the flag)."""
+    th = m.get("threatened")
+    if not isinstance(th, dict):
+        return ""
+    return (
+        f"; threatened {th['count']}/{th['trials']} ({100 * (th['fraction'] or 0.0):.0f} %), "
+        f"dodged {th['successes']}/{th['count']} (feasible {th['feasible_successes']}/{th['feasible']})"
+    )
+
+
 #: Called with the trial's ``.npz`` path and its result as each trial of a campaign is written.
 OnTrial = Callable[[Path, TrialResult], None]
 
@@ -230,6 +241,7 @@ class SimulateResult:
                 f"{mode:>12}: success {_fmt_ci(m)}; min clearance {1000 * mc['min']:.0f} mm "
                 f"(median {1000 * mc['median']:.0f} mm); saturated {1000 * m['time_saturated_mean']:.0f} ms/trial"
                 + _reach_line(m)
+                + _threat_line(m)
             )
         return [*out, *self.warnings, f"run folder: {self.out}"]
 
@@ -294,10 +306,26 @@ def simulate(
     scene = run_scene(
         ctx.config, ctx.envelope, modes=modes, robot_name=ctx.robot_name, robot_path=ctx.robot_path
     )
-    run_info = {"preset": o.preset or "paper", "oracle": ctx.config.sensing.oracle, "task": o.task}
+    notes: list[str] = []
     specs = iter_specs(
-        ctx.config, o.trials, o.seed, modes, o.preset, task=o.task, model=ctx.model, starts=starts
+        ctx.config,
+        o.trials,
+        o.seed,
+        modes,
+        o.preset,
+        task=o.task,
+        model=ctx.model,
+        starts=starts,
+        arm_points=_arm_points(ctx, o.preset, o.task),
+        notes=notes,
     )
+    result.warnings.extend(notes)
+    run_info: dict[str, Any] = {
+        "preset": o.preset or "paper",
+        "oracle": ctx.config.sensing.oracle,
+        "task": o.task,
+        **({"sampling_warnings": notes} if notes else {}),
+    }
     if runner_for is not None:
         run_info["transport"] = runner_for.describe()
     for mode in modes:
@@ -379,6 +407,27 @@ def warmup() -> list[str]:
     if cold is False:
         return [f"compiled the simulation's numba kernels in {dt:.1f} s (cached for later runs)"]
     return [f"the simulation's numba kernels are compiled (loaded from numba's cache in {dt:.1f} s)"]
+
+
+def _arm_points(ctx: TrialContext, preset: str | None, task: str) -> Any:
+    """Where on the arm a scenario with ``meet = "arm"`` may meet it: for a thrown ball of the hold
+    task the links' points at the home posture (:func:`pipeline.sim.thrown.arm_meeting_points`), for
+    the reach task the links' spheres along the nominal motion from a start
+    (:func:`pipeline.sim.threat.nominal_link_spheres`); None for every other scenario."""
+    sc = ctx.config.preset(preset)
+    if sc.meet != "arm":
+        return None
+    if task == "reach":
+        from functools import partial
+
+        from pipeline.sim.threat import nominal_link_spheres
+
+        return partial(nominal_link_spheres, prepare(ctx), ctx.config.sensing)
+    if sc.object != "ball":
+        return None
+    from pipeline.sim.thrown import arm_meeting_points
+
+    return arm_meeting_points(prepare(ctx))
 
 
 def _reach_starts(ctx: TrialContext, warnings: list[str]) -> Any:

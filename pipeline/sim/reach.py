@@ -50,8 +50,10 @@ __all__ = [
     "NOMINAL_DT",
     "box_travel_time",
     "choose_heading",
+    "choose_link_meeting",
     "choose_meeting",
     "demo_starts",
+    "meeting_qualifies",
     "nominal_paths",
     "reach_nominal",
     "reachable_starts",
@@ -139,24 +141,53 @@ def choose_meeting(
 ) -> int:
     """Index of the meeting point on ``path`` (T, 3): uniform in arc length over the samples whose
     arc-length fraction is in ``fraction``, farther than ``tol`` [m] from ``target`` (the arm is
-    still on its way) and at most ``z_max`` [m] high (none that low: the lowest of them)."""
+    still on its way) and at most ``z_max`` [m] high (none that low: the lowest of them, which
+    :func:`meeting_qualifies` reports)."""
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
-    L = arc[-1]
-    if L <= 0:
+    part, ok = _meeting_part(path, fraction, z_max, target, tol)
+    if part is None:
         return len(path) - 1
-    frac = arc / L
-    away = np.ones(len(path), bool) if target is None else np.linalg.norm(path - target, axis=1) > tol
-    part = np.flatnonzero((frac >= fraction[0]) & (frac <= fraction[1]) & away)
-    if part.size == 0:
-        part = np.array([len(path) - 1])
-    ok = part[path[part, 2] <= z_max]
     if ok.size == 0:
         return int(part[np.argmin(path[part, 2])])
     w = np.concatenate([[0.0], seg])[ok]  # length of path that ends at each sample
     if w.sum() <= 0:
         return int(ok[rng.integers(ok.size)])
     return int(rng.choice(ok, p=w / w.sum()))
+
+
+def _meeting_part(
+    path: np.ndarray,
+    fraction: tuple[float, float],
+    z_max: float,
+    target: np.ndarray | None,
+    tol: float,
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The samples of :func:`choose_meeting`'s part of ``path`` and those of them at most ``z_max``
+    high (None, empty: a path of no length)."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    L = arc[-1]
+    if L <= 0:
+        return None, np.zeros(0, dtype=np.int64)
+    frac = arc / L
+    away = np.ones(len(path), bool) if target is None else np.linalg.norm(path - target, axis=1) > tol
+    part = np.flatnonzero((frac >= fraction[0]) & (frac <= fraction[1]) & away)
+    if part.size == 0:
+        part = np.array([len(path) - 1])
+    return part, part[path[part, 2] <= z_max]
+
+
+def meeting_qualifies(
+    path: np.ndarray,
+    fraction: tuple[float, float],
+    z_max: float,
+    target: np.ndarray | None = None,
+    tol: float = 0.0,
+) -> bool:
+    """Whether :func:`choose_meeting` finds a point the object can reach (at most ``z_max`` high on
+    the drawn part of ``path``); False: it falls back to the part's lowest point."""
+    part, ok = _meeting_part(path, fraction, z_max, target, tol)
+    return part is not None and ok.size > 0
 
 
 def _line_distance(point: np.ndarray, u: np.ndarray, q: np.ndarray) -> float:
@@ -214,16 +245,106 @@ def _offset(rng: np.random.Generator, radius: float, d: int) -> np.ndarray:
     return v * radius * rng.random() ** (1.0 / d)
 
 
-def _box_plan(
-    rng: np.random.Generator, cfg: DodgeConfig, sc: Scenario, path: np.ndarray, target: np.ndarray
+def choose_link_meeting(
+    rng: np.random.Generator,
+    path: np.ndarray,
+    links: tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]],
+    fraction: tuple[float, float],
+    z_max: float,
+    target: np.ndarray,
+    tol: float,
+) -> tuple[int, np.ndarray, str] | None:
+    """A meeting point on any moving link along the nominal motion: ``links`` = (times (K,) [s],
+    sphere centres (K, S, 3) [m], radii (S,) [m], link names (S,)) of the arm's covering spheres
+    along it (:func:`pipeline.sim.threat.nominal_link_spheres`); the candidates are the spheres
+    at the samples on :func:`choose_meeting`'s part of the flange ``path`` whose lowest point is
+    at most ``z_max`` [m] high; a link drawn uniformly among those with candidates, then one of its
+    candidates. Returns (path index, sphere centre, link) or None when none qualifies."""
+    times, C, radii, names = links
+    part, _ = _meeting_part(path, fraction, math.inf, target, tol)
+    if part is None or not len(times):
+        return None
+    idx = np.clip(np.round(times / NOMINAL_DT).astype(np.int64), 0, len(path) - 1)
+    on = np.isin(idx, part)
+    ok = on[:, None] & (C[:, :, 2] - radii[None, :] <= z_max)
+    if not ok.any():
+        return None
+    cand_k, cand_s = np.nonzero(ok)
+    link_of = np.array(names, dtype=object)[cand_s]
+    ls = sorted(set(link_of))
+    pick = ls[int(rng.integers(len(ls)))]
+    rows = np.flatnonzero(link_of == pick)
+    j = int(rows[rng.integers(len(rows))])
+    k, sph = int(cand_k[j]), int(cand_s[j])
+    return int(idx[k]), C[k, sph].copy(), str(pick)
+
+
+def _reach_z_max(cfg: DodgeConfig, sc: Scenario) -> float:
+    """How high [m] the scenario's object can meet the flange: a sliding box its top plus
+    ``reach.meet_height``, a thrown ball anywhere."""
+    return math.inf if sc.object == "ball" else cfg.box.size[2] + cfg.reach.meet_height
+
+
+def _ball_plan(
+    rng: np.random.Generator,
+    cfg: DodgeConfig,
+    sc: Scenario,
+    path: np.ndarray,
+    target: np.ndarray,
+    meeting: tuple[int, np.ndarray, str] | None = None,
 ) -> dict[str, Any]:
-    """The meeting point and the box's launch for one nominal ``path`` (T, 3) (module docstring)."""
+    """The meeting point on the nominal ``path`` (or ``meeting``, on a link) and the throw through it
+    (:mod:`pipeline.sim.thrown`), launched at ``t_meet − T`` (at most the meeting time: the flight
+    is shortened to it)."""
+    from pipeline.sim.thrown import sample_throw
+
     rc = cfg.reach
-    i_meet = choose_meeting(
-        path, rng, rc.meet_fraction, cfg.box.size[2] + rc.meet_height, target, rc.tolerance
-    )
+    if meeting is None:
+        i_meet = choose_meeting(path, rng, rc.meet_fraction, math.inf, target, rc.tolerance)
+        point = path[i_meet].copy()
+    else:
+        i_meet, point = meeting[0], np.asarray(meeting[1], float).copy()
     t_meet = i_meet * NOMINAL_DT
-    aim = path[i_meet, :2].copy()
+    dt = cfg.physics.timestep
+    plan = sample_throw(rng, sc, point, cfg.ball.radius, dt, max_flight=max(t_meet, dt))
+    T = plan.pop("flight")
+    t_reach = time_to_reach(path, target, rc.tolerance)
+    if not math.isfinite(t_reach):
+        t_reach = (len(path) - 1) * NOMINAL_DT
+    launch = round(max(t_meet - T, 0.0) / dt) * dt
+    return {
+        **plan,
+        "aim_dx": 0.0,
+        "aim_dy": 0.0,
+        "launch_time": float(launch),
+        "duration": float(launch + T),
+        "max_duration": float(max(t_reach, t_meet) + max(rc.dodge_time, t_reach)),
+        "object": "ball",
+    }
+
+
+def _box_plan(
+    rng: np.random.Generator,
+    cfg: DodgeConfig,
+    sc: Scenario,
+    path: np.ndarray,
+    target: np.ndarray,
+    meeting: tuple[int, np.ndarray, str] | None = None,
+) -> dict[str, Any]:
+    """The meeting point and the box's launch for one nominal ``path`` (T, 3) (module docstring);
+    ``meeting`` (path index, point (3,) [m], link) a meeting point already chosen on a link
+    (:func:`choose_link_meeting`; None: on the flange's path, :func:`choose_meeting`)."""
+    rc = cfg.reach
+    if sc.object == "ball":
+        return _ball_plan(rng, cfg, sc, path, target, meeting)
+    if meeting is None:
+        i_meet = choose_meeting(
+            path, rng, rc.meet_fraction, cfg.box.size[2] + rc.meet_height, target, rc.tolerance
+        )
+        aim = path[i_meet, :2].copy()
+    else:
+        i_meet, aim = meeting[0], meeting[1][:2].copy()
+    t_meet = i_meet * NOMINAL_DT
     distance = float(rng.uniform(*sc.distance))
     decel = cfg.box.friction * GRAVITY
     speed = float(rng.uniform(*sc.speed))  # redrawn above the floor once the heading is known
@@ -265,11 +386,19 @@ def sample_reach(
     seed: int,
     preset: str | None = None,
     starts: np.ndarray | None = None,
+    notes: list[str] | None = None,
+    links: Any = None,
 ) -> list[dict[str, Any]]:
     """The reach fields of ``n`` trials' :class:`~pipeline.sim.campaign.TrialSpec` (``start``, the
     box and its timing, ``duration``, ``max_duration``); trial ``i`` depends only on
     ``(config, model, starts, seed, i)``. ``starts`` (M, 3) the demo starts to draw from (None:
-    all of :func:`demo_starts`, which raises :class:`ConfigError` when the model records none)."""
+    all of :func:`demo_starts`, which raises :class:`ConfigError` when the model records none).
+    ``notes``: when some trials' nominal paths have no point the object can reach (a sliding box:
+    none low enough, :func:`meeting_qualifies`), one line saying how many is appended to it (their
+    meeting point is then the lowest point of the drawn part). ``links``: with ``scenario.meet =
+    "arm"``, a function of a start (3,) giving the arm's covering spheres along its nominal motion
+    (:func:`pipeline.sim.threat.nominal_link_spheres`): the meeting point is then on any link
+    (:func:`choose_link_meeting`; None, or no link point qualifies: on the flange's path)."""
     S = demo_starts(model) if starts is None else np.atleast_2d(np.asarray(starts, float))
     sc = config.preset(preset)
     rngs = [np.random.default_rng(np.random.SeedSequence([seed, i, 13])) for i in range(n)]
@@ -281,10 +410,31 @@ def sample_reach(
     target = np.asarray(model.attractor, float)
     paths = nominal_paths(model, starts, max_speed=config.control.max_ds_speed)
     out = []
+    unqualified = []
+    rc = config.reach
     for i, r in enumerate(rngs):
         path = _trim(paths[:, i], target)
-        plan = _box_plan(r, config, sc, path, target)
+        meeting = None
+        if sc.meet == "arm" and links is not None:
+            meeting = choose_link_meeting(
+                r, path, links(starts[i]), rc.meet_fraction, _reach_z_max(config, sc), target, rc.tolerance
+            )
+            if meeting is None:
+                unqualified.append(i)
+        elif not meeting_qualifies(path, rc.meet_fraction, _reach_z_max(config, sc), target, rc.tolerance):
+            unqualified.append(i)
+        plan = _box_plan(r, config, sc, path, target, meeting)
+        if meeting is not None:
+            plan["meet_link"] = meeting[2]
+            plan.setdefault("meet_point", tuple(float(v) for v in meeting[1]))
         out.append({"start": tuple(float(v) for v in starts[i]), **plan})
+    if unqualified and notes is not None:
+        notes.append(
+            f"warning: {len(unqualified)} of {n} reach trials have no point of their nominal path that "
+            f"the {sc.object} can reach (flange at most {_reach_z_max(config, sc):.3f} m high on "
+            f"{rc.meet_fraction[0]:.2f}-{rc.meet_fraction[1]:.2f} of the path); they meet at its lowest "
+            f"point (trials {', '.join(map(str, unqualified[:10]))}{', ...' if len(unqualified) > 10 else ''})"
+        )
     return out
 
 

@@ -215,6 +215,19 @@ def _add_table_and_box(
         bg.rgba = [0.2, 0.4, 0.85, 1.0] if k == 0 else [0.85, 0.45, 0.2, 1.0]
 
 
+def _ball_instead_of_box(spec: mujoco.MjSpec, radius: float, mass: float, friction: float) -> None:
+    """Make the first object a ball (a thrown object, :mod:`pipeline.sim.thrown`): its geom a sphere
+    of ``radius`` [m] and ``mass`` [kg] with sliding ``friction``; the names stay the box's, so every
+    box address of the :class:`Scene` is the ball's."""
+    g = spec.geom(f"{_box_name(0)}_geom")
+    g.type = mujoco.mjtGeom.mjGEOM_SPHERE
+    g.size = [radius, 0.0, 0.0]
+    g.mass = mass
+    g.friction = [friction, 0.005, 0.0001]
+    g.rgba = [0.9, 0.75, 0.1, 1.0]
+    spec.body(_box_name(0)).pos = [1.0, 1.0, radius]
+
+
 def _add_servos(
     spec: mujoco.MjSpec, joints: tuple[str, ...], kp: tuple[float, ...], kv: tuple[float, ...]
 ) -> None:
@@ -318,8 +331,10 @@ def build_scene(
     timestep: float = 0.001,
     n_boxes: int = 1,
     box_kind: str = "box",
+    ball: tuple[float, float, float] | None = None,
 ) -> Scene:
     """Compile robot + table + box into one model; check the named joints and site exist.
+    ``ball``: (radius [m], mass [kg], friction): the first object is that ball instead of a box.
 
     ``box_kind``: ``"box"`` (default; a box geom of full dimensions ``box_size``) or ``"capsule"``
     (a pole lying on the table along the body's y axis, radius ``box_size[0] / 2`` and length
@@ -338,6 +353,9 @@ def build_scene(
     if box_kind not in BOX_KINDS:
         raise DataError(f"unknown slid object kind {box_kind!r} (expected one of {', '.join(BOX_KINDS)})")
     _add_table_and_box(spec, box_size, box_mass, friction, n_boxes, box_kind)
+    if ball is not None:
+        _ball_instead_of_box(spec, *ball)
+        box_size = (2.0 * ball[0],) * 3  # resting centre height = the radius
     _add_servos(spec, joints, kp, kv)
     try:
         m = spec.compile()
