@@ -44,6 +44,7 @@ PARAMS = _layout(
         ("max_ds_speed", 1),  # [m/s] cap on |f(x)| (0: none)
         ("target_shift", 3),  # [m] the attractor moved by this much: f evaluated at x - shift
         ("points_gamma", 1),  # extra control points join the IK while their Γ of the box < this
+        ("scale_after", 1),  # 1: the whole-arm q̇ is scaled to the speed limits after the QP (ablation)
     ],
 )
 #: the box state estimate the tick reads: body origin [m], quaternion w x y z, linear velocity

@@ -61,7 +61,8 @@ class ControlParams:
     modulation's tangential slide; ``extraction_time`` τ [s]; ``speed_gain`` [s/m]: box envelope
     scaled by ``1 + gain |v_box|``; ``max_ds_speed`` [m/s]: cap on ``|f(x)|`` (0: none);
     ``points_gamma``: extra control points join the IK while their Γ of the box is below it;
-    ``target_shift`` [m]: the attractor moved by this much (the learned motion translated with it,
+    ``scale_after``: the whole-arm tick scales q̇ to the speed limits after its QP (the
+    ``[control] qp_limits = false`` ablation); ``target_shift`` [m]: the attractor moved by this much (the learned motion translated with it,
     ``f(x − shift)``; a new target of the node's ``target`` topic).
     """
 
@@ -83,6 +84,7 @@ class ControlParams:
     max_ds_speed: float = 0.0
     target_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
     points_gamma: float = 3.0
+    scale_after: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", AvoidanceMode.parse(self.mode))
@@ -118,6 +120,7 @@ def pack_params(c: ControlParams) -> np.ndarray:
         "max_ds_speed": c.max_ds_speed,
         "points_gamma": c.points_gamma,
         "target_shift": c.target_shift,
+        "scale_after": 1.0 if c.scale_after else 0.0,
     }
     for name in PARAMS.names:
         P[PARAMS.slice(name)] = values[name]

@@ -533,7 +533,7 @@ def arm_tick(
     )
     for k in range(7):
         out[O_AT.qdot + k] = qd[k]
-    if a.info[a.info.shape[0] - 1] != 0.0:  # the ablation: whole-vector scaling instead of QP bounds
+    if P[P_AT.scale_after] != 0.0:  # the ablation: whole-vector scaling instead of QP bounds
         ratio = out[O_AT.ratio]
         _scale_to_limits(P, out)
         out[O_AT.ratio] = ratio

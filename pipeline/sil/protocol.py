@@ -64,11 +64,12 @@ TELEMETRY = PackedLayout(
 )
 
 
-def encode_reset(trial: int, obstacles: tuple[str, ...]) -> bytes:
+def encode_reset(trial: int, obstacles: tuple[str, ...], ball: bool = False) -> bytes:
+    """A ``sil/reset`` (or ``sil/ready``) message: trial ``trial`` tracks ``obstacles``; ``ball``:
+    the first is a thrown ball."""
     t = messages.typestore().types
-    return messages.serialize(
-        t[STRING](data=json.dumps({"trial": trial, "obstacles": list(obstacles)})), STRING
-    )
+    body = {"trial": trial, "obstacles": list(obstacles), "ball": bool(ball)}
+    return messages.serialize(t[STRING](data=json.dumps(body)), STRING)
 
 
 def decode_reset(data: bytes) -> tuple[int, tuple[str, ...], bool]:

@@ -241,10 +241,9 @@ class Prepared:
     def arm_arrays(self, d: Any) -> ArmArrays:
         """Fresh :class:`~pipeline.controller.tick.ArmArrays` of :func:`~pipeline.controller.tick.arm_tick`
         on the MuJoCo data ``d`` of this scene: a copy of the arm's rows, a new workspace and
-        info (the last info entry is the ``scale_after`` flag)."""
+        info (:data:`~pipeline.controller.wholearm.INFO`)."""
         K, L = self.arm_rows.shape[0], self.spheres.links.shape[0]
-        info = np.zeros(WI_LEN + 1)
-        info[-1] = 1.0 if self.scale_after else 0.0
+        info = np.zeros(WI_LEN)
         ws, iws = wholearm_workspace(self.spheres, K, 7)
         sp = self.spheres
         return ArmArrays(
@@ -316,6 +315,7 @@ def _control_params(
 ) -> ControlParams:
     av = cfg.avoidance
     return ControlParams(
+        scale_after=not cfg.control.qp_limits,
         mode=mode,
         box=dataclasses.replace(
             _obstacle(av.eta, env.half_axes, env.powers, env.offset, cfg),

@@ -51,7 +51,11 @@ PLAN: tuple[tuple[Planned, ...], ...] = (
             "wholearm_qdot",
             (_C1, _C1, _C1, _A2, _C2, _C2, _I1, _C2, _C2, _C2, _I2, _C2, _C1, _C1, _C1, _C2, _C1, _I1),
         ),
-        ("pipeline.controller.tracking", "_update_kernel", (_C1, _C2, _F, _C1, _F, _F, _F, _F, _C2, _C2)),
+        (
+            "pipeline.controller.tracking",
+            "_update_kernel",
+            (_C1, _C2, _F, _C1, _F, _F, _F, _F, _C2, _C2, _F, _F, _F),
+        ),
         ("pipeline.sim.scene", "arm_contact", ("Array(int32, 2, 'C')", _B1, "int64", "int64", _B1)),
         ("pipeline.sim.scene", "obstacle_contact", ("Array(int32, 2, 'C')", _B1, _B1, _B1)),
         ("pipeline.sim.scene", "obstacle_contact", ("Array(int32, 2, 'A')", _B1, _B1, _B1)),
