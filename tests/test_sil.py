@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pipeline.avoidance.modes import AvoidanceMode
-from pipeline.sil.campaign import sil_trials
+from pipeline.sil.campaign import SilRunner
 from pipeline.sim.campaign import run_campaign, sample_trials
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.trial import simulate_trial
@@ -34,7 +34,7 @@ def _arrays(path: Path) -> dict[str, np.ndarray]:
 def test_lockstep_trials_equal_the_in_process_ones(ctx, kind: str, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     specs = sample_trials(ctx.config, 2, 0, AvoidanceMode.DYNAMIC)
     run = tmp_path / "run"
-    metrics = run_campaign(run, specs, ctx, runner=sil_trials(ctx, AvoidanceMode.DYNAMIC, transport=kind))
+    metrics = run_campaign(run, specs, ctx, runner=SilRunner(ctx, AvoidanceMode.DYNAMIC, transport=kind))
     assert metrics["trials"] == 2
     for spec in specs:
         ref = simulate_trial(spec, ctx)
@@ -54,7 +54,7 @@ def test_realtime_trials_record_their_latencies(ctx, tmp_path: Path) -> None:  #
     specs = sample_trials(ctx.config, 1, 0, AvoidanceMode.DYNAMIC)
     run = tmp_path / "rt"
     run_campaign(
-        run, specs, ctx, runner=sil_trials(ctx, AvoidanceMode.DYNAMIC, transport="zenoh", lockstep=False)
+        run, specs, ctx, runner=SilRunner(ctx, AvoidanceMode.DYNAMIC, transport="zenoh", lockstep=False)
     )
     head = json.loads((run / "trials" / "000.json").read_text())
     sil = head["sil"]
@@ -78,7 +78,7 @@ def test_two_boxes_over_the_wire(ctx, tmp_path: Path) -> None:  # type: ignore[n
     assert len(spec.extra_boxes) == 1
     spec = dataclasses.replace(spec, index=0)
     run = tmp_path / "two"
-    run_campaign(run, [spec], c2, runner=sil_trials(c2, AvoidanceMode.DYNAMIC, transport="zenoh"))
+    run_campaign(run, [spec], c2, runner=SilRunner(c2, AvoidanceMode.DYNAMIC, transport="zenoh"))
     ref = simulate_trial(spec, c2)
     got = _arrays(run / "trials" / "000.npz")
     np.testing.assert_allclose(got["q"], ref.arrays["q"], rtol=0, atol=1e-9)
@@ -94,7 +94,7 @@ def test_a_served_session_is_recorded_and_reads_back(ctx, tmp_path: Path) -> Non
     spec = sample_trials(ctx.config, 1, 0, AvoidanceMode.DYNAMIC)[0]
     mcap = tmp_path / "session.mcap"
     run = tmp_path / "run"
-    run_campaign(run, [spec], ctx, runner=sil_trials(ctx, AvoidanceMode.DYNAMIC, record=str(mcap)))
+    run_campaign(run, [spec], ctx, runner=SilRunner(ctx, AvoidanceMode.DYNAMIC, record=str(mcap)))
     arrays = _arrays(run / "trials" / "000.npz")
     (stream,) = read_source(str(mcap), "flange/pose", None)
     # one flange pose per joint state (one per physics step, from t = 0, which ingest takes for an

@@ -1,6 +1,6 @@
 """Campaigns with the plant and the node in separate processes over a real transport.
 
-:func:`sil_trials` starts a node process (:func:`pipeline.sil.host.serve_node` with the SIL
+:class:`SilRunner` starts a node process (:func:`pipeline.sil.host.serve_node` with the SIL
 topics, spawned, as ``pipeline serve`` would run it) and runs each trial's plant here against it,
 through :class:`~pipeline.sil.remote.RemoteController`:
 
@@ -34,11 +34,10 @@ from pipeline.errors import ConfigError, DataError
 from pipeline.runtime.transport import free_port, open_transport
 from pipeline.sil.remote import RemoteController
 from pipeline.sim.context import TrialContext, prepare
-from pipeline.sim.reach import reach_nominal
 from pipeline.sim.spec import TrialSpec
-from pipeline.sim.trial import Plant, TrialResult, run_in_process, threat_fields
+from pipeline.sim.trial import Plant, TrialResult, run_in_process, trial_result
 
-__all__ = ["TRANSPORTS", "SilRunner", "SilRunners", "run_realtime", "sil_trials"]
+__all__ = ["TRANSPORTS", "SilRunner", "SilRunners", "run_realtime"]
 
 TRANSPORTS = ("zenoh", "dds")
 
@@ -167,9 +166,10 @@ def run_realtime(
     step's command (a live view); ``stop`` (an event) ends the trial early."""
     dt = plant.dt
     t0 = time.perf_counter()
-    for step in range(plant.max_steps + 1):
+
+    def pace(step: int) -> bool:
         if stop is not None and step % 100 == 0 and stop.is_set():
-            break
+            return True
         due = t0 + step * dt
         now = time.perf_counter()
         if due - now > 2e-4:
@@ -177,19 +177,9 @@ def run_realtime(
         while time.perf_counter() < due:
             pass
         period_error.append(time.perf_counter() - due)
-        for fr in plant.begin_step(step):
-            ctrl.tracker_frame(fr)
-        if plant.control_due():
-            plant.apply(ctrl.command(plant.joint_state()))
-            if ctrl.saturated:
-                plant.sat_flag = True
-        if on_step is not None:
-            on_step(plant)
-        if plant.record_due():
-            plant.record(ctrl)
-        if plant.finished():
-            break
-        plant.end_step()
+        return False
+
+    run_in_process(plant, ctrl, pace=pace, on_step=on_step)
 
 
 class SilRunner:
@@ -246,31 +236,6 @@ class SilRunner:
                 tr.close()
 
 
-def sil_trials(
-    ctx: TrialContext,
-    mode: AvoidanceMode,
-    *,
-    transport: str = "zenoh",
-    lockstep: bool = True,
-    domain: int | None = None,
-    notify: Callable[[str], None] | None = None,
-    record: str | None = None,
-    live: int | None = None,
-) -> SilRunner:
-    """The :class:`SilRunner` of these settings (``record``: the node's session MCAP; ``live``: its
-    live view's port)."""
-    return SilRunner(
-        ctx,
-        mode,
-        transport=transport,
-        lockstep=lockstep,
-        domain=domain,
-        notify=notify,
-        record=record,
-        live=live,
-    )
-
-
 def _one(
     ctx: TrialContext, spec: TrialSpec, remote: RemoteController, transport: str, lockstep: bool
 ) -> TrialResult:
@@ -283,12 +248,8 @@ def _one(
         run_in_process(plant, remote)
     else:
         run_realtime(plant, remote, period_error)
-    arrays = plant.arrays()
-    if plant.reach:
-        arrays["nominal"] = reach_nominal(ctx, spec.start)
-    summary = plant.summary(remote)
-    summary.update(threat_fields(plant, ctx))
-    summary["sil"] = {
+    result = trial_result(plant, remote, ctx)
+    result.summary["sil"] = {
         "transport": transport,
         "lockstep": lockstep,
         "commands": remote.ticks,
@@ -298,7 +259,7 @@ def _one(
         "period_error_us": _stats(period_error, 1e6),
     }
     remote.reset(-1 - spec.index, plant.obstacle_names)  # between trials: the node waits, no watchdog
-    return TrialResult(index=spec.index, summary=summary, arrays=arrays)
+    return result
 
 
 class SilRunners:

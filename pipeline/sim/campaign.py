@@ -234,7 +234,7 @@ def run_campaign(
     Writes ``run.json`` first, each trial as it finishes (then calls ``on_trial(npz, result)``),
     ``metrics.json`` last; returns the metrics. ``runner``: how the trials still to do are run
     (default: :func:`execute` on ``backend``; software in the loop passes its own,
-    :func:`pipeline.sil.campaign.sil_trials`).
+    :func:`pipeline.sil.campaign.SilRunner`).
     """
     modes = {s.avoidance for s in specs}
     if len(modes) > 1:

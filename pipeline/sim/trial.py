@@ -23,6 +23,7 @@ folder (docs/architecture.md).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,6 +56,7 @@ __all__ = [
     "run_in_process",
     "simulate_trial",
     "trial_controller",
+    "trial_result",
 ]
 
 
@@ -464,16 +466,29 @@ def build_controller(
     return Controller(prep, AvoidanceMode.parse(mode), ctx.config.sensing, period, tuple(obstacles))
 
 
-def run_in_process(plant: Plant, ctrl: Any) -> None:
+def run_in_process(
+    plant: Plant,
+    ctrl: Any,
+    *,
+    pace: Callable[[int], bool] | None = None,
+    on_step: Callable[[Plant], None] | None = None,
+) -> None:
     """The in-process host: the plant's physics loop with the controller called at each control
-    instant through the :mod:`pipeline.controller.api` records (frames, joint state, command)."""
+    instant through the :mod:`pipeline.controller.api` records (frames, joint state, command).
+
+    ``pace(step)`` before each step (a real-time host waits for the wall clock there; True ends
+    the trial early); ``on_step(plant)`` after each step's command (a live view)."""
     for step in range(plant.max_steps + 1):
+        if pace is not None and pace(step):
+            break
         for fr in plant.begin_step(step):
             ctrl.tracker_frame(fr)
         if plant.control_due():
             plant.apply(ctrl.command(plant.joint_state()))
             if ctrl.saturated:
                 plant.sat_flag = True
+        if on_step is not None:
+            on_step(plant)
         if plant.record_due():
             plant.record(ctrl)
         if plant.finished():
@@ -487,12 +502,18 @@ def simulate_trial(spec: TrialSpec, ctx: TrialContext) -> TrialResult:
     plant = Plant(spec, ctx.config, prep)
     ctrl = trial_controller(spec, ctx.config, prep, plant)
     run_in_process(plant, ctrl)
+    return trial_result(plant, ctrl, ctx)
+
+
+def trial_result(plant: Plant, ctrl: Any, ctx: TrialContext) -> TrialResult:
+    """The ``trial/1`` files of a finished plant run with controller ``ctrl`` (in process or remote):
+    the recorded arrays (a reach's nominal path too), the summary and the counterfactual threat."""
     arrays = plant.arrays()
     if plant.reach:
-        arrays["nominal"] = reach_nominal(ctx, spec.start)
+        arrays["nominal"] = reach_nominal(ctx, plant.spec.start)
     summary = plant.summary(ctrl)
     summary.update(threat_fields(plant, ctx))
-    return TrialResult(index=spec.index, summary=summary, arrays=arrays)
+    return TrialResult(index=plant.spec.index, summary=summary, arrays=arrays)
 
 
 def threat_fields(plant: Plant, ctx: TrialContext) -> dict[str, Any]:
