@@ -392,7 +392,9 @@ def serve(
     robot: Annotated[
         str | None, typer.Option("--robot", help="Arm: lwr4, iiwa14, panda or an MJCF file.")
     ] = None,
-    avoidance: Annotated[Avoidance, typer.Option("--avoidance", help="Avoidance mode.")] = Avoidance.dynamic,
+    avoidance: Annotated[Avoidance, typer.Option("--avoidance", help="Avoidance mode.")] = Avoidance(
+        AvoidanceMode.DYNAMIC.label
+    ),
     transport: TransportOpt = Transport.zenoh,
     namespace: NamespaceOpt = "",
     domain: DomainOpt = 0,

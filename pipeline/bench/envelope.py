@@ -27,6 +27,7 @@ from pipeline.geometry.envelope import EnvelopeFit, fit_envelope
 from pipeline.geometry.half_axes import ALLOWED_POWERS, fit_half_axes, log_volume
 from pipeline.geometry.mvee import khachiyan
 from pipeline.geometry.sampling import ALL_FACES, sample_box_surface, yaw_matrix
+from pipeline.geometry.superquadric import Superquadric
 
 BOXES: dict[str, tuple[tuple[float, float, float], float]] = {
     "paper box 0.11x0.33x0.23": ((0.11, 0.33, 0.23), 30.0),
@@ -106,6 +107,7 @@ def _bench_box(
     for kind in ("superquadric", "ellipsoid"):
         t = time.perf_counter()
         fit = fits[kind] = fit_envelope(P, kind)
+        assert isinstance(fit.shape, Superquadric)  # the benchmark's kinds are superquadrics
         dt = time.perf_counter() - t
         row[kind] = {
             "seconds": dt,
@@ -124,6 +126,7 @@ def _bench_box(
     v_k = (4 / 3) * math.pi / math.sqrt(np.linalg.det(E))
     # reference 2: cvxpy on the half-axes problem at the chosen powers and pose
     sq = fits["superquadric"].shape
+    assert isinstance(sq, Superquadric)
     Xl = sq.to_local(V)
     p = np.asarray(sq.powers, dtype=np.int64)
     lv_ref, t_ref = _cvxpy_half_axes(Xl, p)

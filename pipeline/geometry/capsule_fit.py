@@ -71,9 +71,10 @@ def enclosing_circle(Q: np.ndarray) -> tuple[np.ndarray, float]:
         with warnings.catch_warnings():  # "optimal_inaccurate" is accepted: containment is verified
             warnings.simplefilter("ignore")
             prob.solve(solver=cp.CLARABEL, **CLARABEL_OPTIONS)
+        solved = True
     except cp.error.SolverError:
-        prob = None
-    if prob is None or c.value is None:  # fall back to the bounding-box centre
+        solved = False
+    if not solved or c.value is None:  # fall back to the bounding-box centre
         centre = 0.5 * (H.min(axis=0) + H.max(axis=0))
         return centre, float(np.max(np.linalg.norm(H - centre, axis=1)))
     centre = np.asarray(c.value, float)

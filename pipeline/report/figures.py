@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.geometry.kinds import Shape
 from pipeline.geometry.superquadric import Superquadric
 from pipeline.seds.model import SedsModel
 from pipeline.so3 import quat_angular_speed, quat_to_matrix
@@ -191,7 +192,7 @@ def resample(t: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.
 
 
 def envelope_surface(
-    shape: Superquadric, safety_factor: npt.ArrayLike = 1.0, grid: tuple[int, int] = (28, 14)
+    shape: Shape, safety_factor: npt.ArrayLike = 1.0, grid: tuple[int, int] = (28, 14)
 ) -> np.ndarray:
     """Points on ``Γ = 1`` (safety factor η applied) in the shape's local frame, (n_el, n_az, 3).
 
@@ -438,7 +439,7 @@ def link_clearance_figure(modes: Mapping[str, Mapping[str, Any]]) -> Figure:
 def trial_figures(
     arrays: Mapping[str, np.ndarray],
     info: Mapping[str, Any],
-    shape: Superquadric,
+    shape: Shape,
     safety_factor: npt.ArrayLike,
     offset: np.ndarray,
     box_half: np.ndarray,
@@ -508,7 +509,7 @@ def snapshot_indices(n: int, k_close: int, snapshots: int) -> list[int]:
 
 def trial_3d_figure(
     arrays: Mapping[str, np.ndarray],
-    shape: Superquadric,
+    shape: Shape,
     safety_factor: npt.ArrayLike,
     offset: np.ndarray,
     box_half: np.ndarray,

@@ -446,7 +446,8 @@ class ModeFigures:
         c = m["min_clearance"]
         th = m.get("threatened")
         if isinstance(th, Mapping) and th.get("trials") == m["trials"]:
-            nt, kt = int(th["count"]), int(th["successes"])
+            nt: int | None = int(th["count"])
+            kt: int | None = int(th["successes"])
         else:
             nt = kt = None
         return cls(int(m["trials"]), int(m["successes"]), float(c["mean"]), c.get("std"), nt, kt)

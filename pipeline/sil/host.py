@@ -134,16 +134,11 @@ def obstacle_views(ctx: TrialContext, names: tuple[str, ...]) -> list[Any]:
     from pipeline.runtime.live_scene import ObstacleView
 
     env, av = ctx.envelope, ctx.config.avoidance
-    return [
-        ObstacleView(
-            n,
-            tuple(env.half_axes),
-            tuple(int(p) for p in env.powers),
-            tuple(av.eta),
-            tuple(ctx.config.box.size),
-        )
-        for n in names
-    ]
+    a = (float(env.half_axes[0]), float(env.half_axes[1]), float(env.half_axes[2]))
+    p = (int(env.powers[0]), int(env.powers[1]), int(env.powers[2]))
+    eta = (float(av.eta[0]), float(av.eta[1]), float(av.eta[2]))
+    size = (float(ctx.config.box.size[0]), float(ctx.config.box.size[1]), float(ctx.config.box.size[2]))
+    return [ObstacleView(n, a, p, eta, size) for n in names]
 
 
 def attach_recorder(tr: Transport, rec: Any, obstacles: tuple[str, ...]) -> list[Any]:

@@ -286,8 +286,9 @@ def iter_specs(
     starts: Any = None,
     arm_points: Any = None,
     notes: list[str] | None = None,
-) -> dict[str, list[TrialSpec]]:
-    """The same sampled scenarios for each mode (arguments of :func:`sample_trials`)."""
+) -> dict[AvoidanceMode, list[TrialSpec]]:
+    """The same sampled scenarios for each mode (arguments of :func:`sample_trials`), keyed by the
+    parsed mode."""
     base = sample_trials(
         config,
         n,
@@ -300,4 +301,5 @@ def iter_specs(
         arm_points=arm_points,
         notes=notes,
     )
-    return {m: [s.with_mode(m) for s in base] for m in modes}
+    parsed = [AvoidanceMode.parse(m) for m in modes]
+    return {m: [s.with_mode(m) for s in base] for m in parsed}
