@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline import so3
 from pipeline.artifacts import write_bytes_atomic
 from pipeline.errors import DataError
 from pipeline.report import html as H
@@ -136,20 +137,6 @@ def read_session(path: str | Path) -> Session:
 # --------------------------------------------------------------------------- figures of merit
 
 
-def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) ``w x y z``."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def gamma_at_flange(s: Session, name: str, envelope: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """Γ of obstacle ``name`` at the flange, ``Γ(x̃) = Σ (x̃_i/(η_i a_i))^{p_i}``, x̃ the flange in
     the obstacle's frame at its newest tracker pose: (log times [ns], Γ) over the flange samples
@@ -163,7 +150,7 @@ def gamma_at_flange(s: Session, name: str, envelope: Mapping[str, Any]) -> tuple
     k = np.searchsorted(t_o, s.flange_log, side="right") - 1
     ok = k >= 0
     k = k[ok]
-    R = _quat_to_matrix(q_o[k])
+    R = so3.quat_to_matrix(q_o[k])
     xt = np.einsum("nji,nj->ni", R, s.flange[ok] - p_o[k])
     g = np.sum(np.abs(xt / (eta * a)) ** p, axis=1)
     return s.flange_log[ok], g
