@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pipeline.errors import DataError
-from pipeline.geometry.shapes import CAPSULE, local_gamma_and_gradient
+from pipeline.geometry.shapes import CAPSULE, bisect_boundary, local_gamma_and_gradient, orientation_json
 from pipeline.geometry.superquadric import rotation_matrix
 
 __all__ = ["Capsule"]
@@ -149,16 +149,16 @@ class Capsule:
         """
         u = np.asarray(directions, dtype=float)
         scale = np.broadcast_to(np.asarray(safety_factor, float) * self.radius, (self.dim,))
-        lo = np.zeros(u.shape[:-1])
         hi = (self.half_length + float(np.linalg.norm(scale))) / np.linalg.norm(u, axis=-1)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            g = local_gamma_and_gradient(
-                CAPSULE, mid[..., None] * u, scale, self.term_powers, self.half_length
-            )[0]
-            inside = g < 1.0
-            lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)
-        return 0.5 * (lo + hi)  # type: ignore[no-any-return]
+        return bisect_boundary(
+            lambda s: (
+                local_gamma_and_gradient(
+                    CAPSULE, s[..., None] * u, scale, self.term_powers, self.half_length
+                )[0]
+                < 1.0
+            ),
+            hi,
+        )
 
     def surface_points(self, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
         """``n`` points on the boundary Γ = 1 (world frame), from random directions."""
@@ -171,14 +171,7 @@ class Capsule:
     def to_json(self) -> dict[str, Any]:
         """The shape part of the ``envelope/1`` JSON (no header): ``kind: "capsule"``, ``radius``,
         ``half_length`` [m], ``position``, ``orientation``, ``frame`` (docs/geometry.md)."""
-        orient: Any
-        if self.orientation is None:
-            orient = None
-        elif self.dim == 2:
-            orient = float(np.asarray(self.orientation, float).reshape(()))
-        else:
-            q = np.asarray(self.orientation, float)
-            orient = (q / np.linalg.norm(q)).tolist()
+        orient = orientation_json(self.orientation, self.dim)
         return {
             "kind": "capsule",
             "dim": self.dim,

@@ -41,6 +41,7 @@ arithmetic is the one the trials were pinned with: a kind branch never touches i
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -55,6 +56,7 @@ __all__ = [
     "SUPERQUADRIC",
     "axis_coordinate",
     "axis_coordinates",
+    "bisect_boundary",
     "gamma_term",
     "gamma_terms",
     "int_power",
@@ -63,6 +65,7 @@ __all__ = [
     "minkowski_factor",
     "minkowski_factor3",
     "odd_power",
+    "orientation_json",
     "shape_term",
     "umax",
 ]
@@ -238,3 +241,27 @@ def inflated_scale(
     s = np.asarray(scale, dtype=float)
     c = minkowski_factor(s, powers) if minkowski else 1.0
     return s + c * float(radius)
+
+
+# ----------------------------------------------------------------------------- what every kind's class shares
+def bisect_boundary(inside: Any, hi: np.ndarray, steps: int = 60) -> np.ndarray:
+    """The distance ``s`` along rays at which a shape's Γ reaches 1, by bisection on ``[0, hi]``
+    (vectorised over the rays): ``inside(s)`` is True where Γ(s u) < 1. Γ is convex with its minimum
+    at the centre, so it grows monotonically along every ray."""
+    lo = np.zeros(np.shape(hi))
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        ins = inside(mid)
+        lo, hi = np.where(ins, mid, lo), np.where(ins, hi, mid)
+    return 0.5 * (lo + hi)  # type: ignore[no-any-return]
+
+
+def orientation_json(orientation: Any, dim: int) -> Any:
+    """A shape's orientation as ``envelope/1`` writes it: None, the angle (2D), or the unit
+    quaternion ``w x y z`` (3D)."""
+    if orientation is None:
+        return None
+    if dim == 2:
+        return float(np.asarray(orientation, float).reshape(()))
+    q = np.asarray(orientation, float)
+    return (q / np.linalg.norm(q)).tolist()

@@ -20,7 +20,13 @@ import numpy as np
 import numpy.typing as npt
 
 from pipeline.errors import DataError
-from pipeline.geometry.shapes import SUPERQUADRIC, int_power, local_gamma_and_gradient
+from pipeline.geometry.shapes import (
+    SUPERQUADRIC,
+    bisect_boundary,
+    int_power,
+    local_gamma_and_gradient,
+    orientation_json,
+)
 from pipeline.so3 import matrix_to_quat, quat_to_matrix
 
 __all__ = [
@@ -226,13 +232,10 @@ class Superquadric:
         """
         u = np.abs(np.asarray(directions, dtype=float))
         scale = np.asarray(safety_factor, float) * self._a
-        lo = np.zeros(u.shape[:-1])
         hi = float(np.linalg.norm(np.broadcast_to(scale, (self.dim,)))) / np.linalg.norm(u, axis=-1)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            inside = np.sum(int_power(mid[..., None] * u / scale, self._p), axis=-1) < 1.0
-            lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)
-        return 0.5 * (lo + hi)  # type: ignore[no-any-return]
+        return bisect_boundary(
+            lambda s: np.sum(int_power(s[..., None] * u / scale, self._p), axis=-1) < 1.0, hi
+        )
 
     def surface_points(self, n: int, rng: np.random.Generator | None = None) -> np.ndarray:
         """``n`` points exactly on the boundary Γ = 1 (world frame), from random directions."""
@@ -244,14 +247,7 @@ class Superquadric:
     # ------------------------------------------------------------------ serialisation
     def to_json(self) -> dict[str, Any]:
         """The shape part of the ``envelope/1`` JSON (no header)."""
-        orient: Any
-        if self.orientation is None:
-            orient = None
-        elif self.dim == 2:
-            orient = float(np.asarray(self.orientation, float).reshape(()))
-        else:
-            q = np.asarray(self.orientation, float)
-            orient = (q / np.linalg.norm(q)).tolist()
+        orient = orientation_json(self.orientation, self.dim)
         return {
             "kind": self.kind,
             "dim": self.dim,
