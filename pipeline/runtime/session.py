@@ -54,6 +54,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from pipeline.controller.api import JointCommand, JointState, TrackerFrame
 from pipeline.errors import ConfigError, DataError
+from pipeline.runtime.kinematics import FlangeKinematics
 from pipeline.runtime.messages import DIAGNOSTIC_ARRAY, encode_status
 
 __all__ = [
@@ -129,21 +130,11 @@ class SessionRecorder:
         self.joints = tuple(joints)
         self.frame_id = frame_id
         self._ts = _typestore()
-        self._model = model
-        self._fk: tuple[mujoco.MjData, np.ndarray, int] | None = None
+        self._fk: FlangeKinematics | None = None
         if model is not None:
             if site is None:
                 raise ConfigError("session recorder: a model needs its flange site for flange/pose")
-            sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
-            if sid < 0:
-                raise ConfigError(f"session recorder: the model has no site {site!r}")
-            adr = []
-            for n in self.joints:
-                j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)
-                if j < 0:
-                    raise ConfigError(f"session recorder: the model has no joint {n!r}")
-                adr.append(int(model.jnt_qposadr[j]))
-            self._fk = (mujoco.MjData(model), np.array(adr, dtype=np.int64), int(sid))
+            self._fk = FlangeKinematics(model, self.joints, site, "session recorder")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp.mcap", dir=self.path.parent)
         os.close(fd)
@@ -289,14 +280,9 @@ class SessionRecorder:
     def flange_pose(self, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Forward kinematics: the flange site's position (3,) [m] and quaternion ``w x y z`` at the
         joint positions ``position`` [rad] (the writer thread's; not thread-safe)."""
-        if self._fk is None or self._model is None:
+        if self._fk is None:
             raise ConfigError("session recorder: no model and site given, no flange pose")
-        d, adr, sid = self._fk
-        d.qpos[adr] = position
-        mujoco.mj_kinematics(self._model, d)
-        q = np.zeros(4)
-        mujoco.mju_mat2Quat(q, d.site_xmat[sid])
-        return np.array(d.site_xpos[sid]), q
+        return self._fk.pose(position)
 
     def _flange(self, ns: int, stamp: float, pos: np.ndarray) -> None:
         if self._fk is not None:
