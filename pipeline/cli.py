@@ -419,15 +419,19 @@ def serve(
     ] = None,
 ) -> None:
     """Run the dodge controller as a ROS 2 node: joint states in, joint commands out, at the robot's rate."""
+    from pipeline.config import load_config
+    from pipeline.runtime.node import NodeConfig
     from pipeline.sil.host import serve_node
     from pipeline.sim.commands import load_inputs
 
     ctx = load_inputs(config=config, model=model, shape=shape, robot=robot)
+    node_config = load_config(NodeConfig, config, section="node")  # the file's [node] table
     opts = _transport_options(transport, namespace, domain, listen, connect, "listen")
     summary = serve_node(
         ctx,
         AvoidanceMode.parse(avoidance.value),
         opts,
+        node_config=node_config,
         acceleration=acceleration,
         sil=sil,
         ready=_ready,

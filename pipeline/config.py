@@ -63,12 +63,15 @@ def from_dict(cls: type[T], data: Mapping[str, Any], where: str = "config") -> T
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: expected a table, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    # tables of the same file that another stage reads (e.g. ``[node]``, read by ``pipeline serve``)
+    others = set(getattr(cls, "OTHER_TABLES", ()))
+    data = {k: v for k, v in data.items() if k not in others}
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise ConfigError(
             f"{where}: unknown key {unknown[0]!r}"
             + (f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else "")
-            + f"; valid keys: {', '.join(sorted(fields))}"
+            + f"; valid keys: {', '.join(sorted(set(fields) | others))}"
         )
     hints = typing.get_type_hints(cls)
     kwargs: dict[str, Any] = {}

@@ -160,3 +160,21 @@ def test_dodge_config_bounds_at_the_edges(section, key, good, bad):
     assert from_dict(DodgeConfig, {section: {key: good}}) is not None
     with pytest.raises(ConfigError, match=rf"{section}\.{key}\b.* must be"):
         from_dict(DodgeConfig, {section: {key: bad}})
+
+
+def test_the_node_table_is_read_by_serve_and_ignored_by_the_simulation() -> None:
+    """The bundled config's ``[node]`` table (``pipeline serve --config``) lists the node's
+    defaults; the simulation's config skips that table but still refuses a misspelt one."""
+    from pathlib import Path
+
+    from pipeline.config import from_dict, load_config
+    from pipeline.runtime.node import NodeConfig
+    from pipeline.sim.config import DodgeConfig
+
+    toml = Path(__file__).resolve().parents[1] / "configs" / "dodge.toml"
+    assert load_config(NodeConfig, toml, section="node") == NodeConfig()
+    assert from_dict(DodgeConfig, {"node": {"state_timeout": "not read here"}}) == DodgeConfig()
+    with pytest.raises(ConfigError, match="unknown key 'nodes'.*node"):
+        from_dict(DodgeConfig, {"nodes": {}})
+    with pytest.raises(ConfigError, match="stop_timeout"):
+        from_dict(NodeConfig, {"tracker_timeout": 2.0, "stop_timeout": 1.0})

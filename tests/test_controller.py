@@ -142,3 +142,51 @@ def test_a_new_target_moves_the_attractor(ctx: TrialContext) -> None:
     flange = plant.d.site_xpos[plant.sc.site]
     assert np.linalg.norm(flange - new) < 0.005, np.linalg.norm(flange - new)
     assert np.linalg.norm(flange - prep.target) > 0.08
+
+
+def test_a_lost_obstacle_is_held_and_its_envelope_grows_by_what_it_may_travel(ctx: TrialContext) -> None:
+    """Frames of a box sliding at 1 m/s stop: past ``hold_after`` the estimate is held at rest and
+    the envelope grows by ``max(|v|, lost_speed)`` x the time since the hold (the shape model's
+    inflation ``s + c ρ``, checked against the numpy twin), at most ``lost_growth_max``; the next
+    frame gives the envelope back its size exactly."""
+    from pipeline.controller.layout import B_AT, ROW
+    from pipeline.geometry.shapes import inflated_scale
+
+    sensing = ctx.config.sensing
+    _, ctrl = _setup(ctx, AvoidanceMode.DYNAMIC)
+    q_home = np.asarray(prepare(ctx).q_home)
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    base = ctrl.obstacle_rows[0, ROW.scale : ROW.scale + 3].copy()
+    powers = ctrl.obstacle_rows[0, ROW.p : ROW.p + 3].copy()
+    t = 0.0
+    for k in range(48):  # 0.2 s of frames at 240 Hz, the box moving at 1 m/s along x, 1 m away
+        t = k / 240.0
+        ctrl.tracker_frame(TrackerFrame("box", t, np.array([-1.2 + 1.0 * t, 0.6, 0.1]), quat))
+    last = t
+    ctrl.command(JointState(last, q_home, np.zeros(7)))
+    assert ctrl.estimates[0, B_AT.grow] == 0.0
+    np.testing.assert_array_equal(ctrl.obstacle_rows[0, ROW.scale : ROW.scale + 3], base)
+    speed = float(np.linalg.norm(ctrl.estimates[0, B_AT.v : B_AT.v + 3]))
+    assert speed == pytest.approx(1.0, abs=0.1)
+    grown = []
+    for extra in (0.05, 0.15, 0.25, 2.0):
+        t_now = last + sensing.hold_after + extra
+        ctrl.command(JointState(t_now, q_home, np.zeros(7)))
+        est = ctrl.estimates[0]
+        assert np.all(est[B_AT.v : B_AT.w + 3] == 0.0)  # held at rest
+        g = float(est[B_AT.grow])
+        grown.append(g)
+        assert g == pytest.approx(
+            min(max(speed, sensing.lost_speed) * extra, sensing.lost_growth_max), rel=0.05
+        )
+        np.testing.assert_allclose(
+            ctrl.obstacle_rows[0, ROW.scale : ROW.scale + 3], inflated_scale(base, powers, g), rtol=1e-12
+        )
+        assert ctrl.status()["envelope_growth"] == pytest.approx(g)
+    assert grown == sorted(grown) and grown[-1] == pytest.approx(sensing.lost_growth_max)
+    # the tracker sees it again: its own size
+    t_back = last + sensing.hold_after + 2.0
+    ctrl.tracker_frame(TrackerFrame("box", t_back - 0.001, np.array([-0.9, 0.6, 0.1]), quat))
+    ctrl.command(JointState(t_back, q_home, np.zeros(7)))
+    assert ctrl.estimates[0, B_AT.grow] == 0.0
+    np.testing.assert_array_equal(ctrl.obstacle_rows[0, ROW.scale : ROW.scale + 3], base)

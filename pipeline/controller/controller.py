@@ -89,7 +89,7 @@ class ObstacleFilter:
 
     def update(self, stamp: float, position: np.ndarray, orientation: np.ndarray) -> None:
         self._kf.update(stamp, position, orientation)
-        self.state[:] = self._kf.state()[self._ORDER]
+        self.state[: len(self._ORDER)] = self._kf.state()[self._ORDER]
         self.time = float(self._kf.time)
 
 
@@ -182,6 +182,8 @@ class Controller:
             raise DataError(f"obstacle names must be unique, got {list(self._names)}")
         self._predict = bool(sensing.predict)
         self._hold_after = float(sensing.hold_after)
+        self._lost_speed = float(sensing.lost_speed)
+        self._lost_growth_max = float(sensing.lost_growth_max)
         tc = tracker_config(sensing)
         ball = getattr(prep, "ball_radius", None)
         # a thrown ball (the first object): the filter's motion model knows gravity in flight
@@ -298,6 +300,7 @@ class Controller:
             "gamma_min": float(self.output[O_AT.gamma_box]),
             "dodging": int(float(self.output[O_AT.gamma_box]) < DODGING_GAMMA),
             "at_rest": sum(tr.rest.at_rest for tr in self._tracked),
+            "envelope_growth": float(np.max(self.estimates[:, B_AT.grow])) if len(self._tracked) else 0.0,
         }
 
     # ---------------------------------------------------------------- the tick
@@ -305,31 +308,44 @@ class Controller:
         """Whether obstacle ``k`` has been seen (a frame fused)."""
         return math.isfinite(self._tracked[k].stamp)
 
+    def _growth(self, age: float, speed: float) -> float:
+        """How far [m] a lost object may have moved: ``max(speed, lost_speed)`` [m/s] times the time
+        since its hold (``age`` − ``hold_after``, ``age`` [s] since its newest frame), at most
+        ``lost_growth_max``; 0 while ``age <= hold_after``."""
+        if age <= self._hold_after:
+            return 0.0
+        return min(max(speed, self._lost_speed) * (age - self._hold_after), self._lost_growth_max)
+
     def _estimate(self, t: float, tr: _Tracked, ground: float = math.nan) -> np.ndarray:
         if tr.truth or not math.isfinite(tr.stamp):
             return tr.state
         f = tr.filter
+        age = t - f.time
         if tr.rest.at_rest:  # the filter's pose, no twist
             s = tr.state
             s[B_AT.p : B_AT.p + 3] = f.state[B_AT.p : B_AT.p + 3]
             s[B_AT.q : B_AT.q + 4] = f.state[B_AT.q : B_AT.q + 4]
             s[B_AT.v : B_AT.v + 3] = 0.0
             s[B_AT.w : B_AT.w + 3] = 0.0
+            s[B_AT.grow] = self._growth(age, 0.0)
             return s
         if self._predict:
-            dt = t - f.time
-            held = dt > self._hold_after
-            if held:  # lost: held where it was predicted to be then, at rest
-                dt = self._hold_after
+            held = age > self._hold_after
+            dt = self._hold_after if held else age
+            pr = tr.predicted
             if math.isnan(ground):
-                predict_state(f.state, dt, tr.predicted)
+                predict_state(f.state, dt, pr)
             else:  # a ball: gravity while it flies, the table's friction while it slides
                 cfg = tr.filter.config
-                predict_motion(f.state, dt, ground, cfg.flight_margin, cfg.slide_decel, tr.predicted)
-            if held:
-                tr.predicted[B_AT.v : B_AT.v + 3] = 0.0
-                tr.predicted[B_AT.w : B_AT.w + 3] = 0.0
-            return tr.predicted
+                predict_motion(f.state, dt, ground, cfg.flight_margin, cfg.slide_decel, pr)
+            if held:  # lost: held where it was predicted to be then, at rest, grown by what it may travel
+                v = pr[B_AT.v : B_AT.v + 3]
+                pr[B_AT.grow] = self._growth(age, math.sqrt(float(v @ v)))
+                pr[B_AT.v : B_AT.v + 3] = 0.0
+                pr[B_AT.w : B_AT.w + 3] = 0.0
+            else:
+                pr[B_AT.grow] = 0.0
+            return pr
         return f.state
 
     def tick(self, t: float, q: np.ndarray) -> np.ndarray:

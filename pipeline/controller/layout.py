@@ -48,8 +48,10 @@ PARAMS = _layout(
     ],
 )
 #: the box state estimate the tick reads: body origin [m], quaternion w x y z, linear velocity
-#: [m/s] and angular velocity [rad/s], world frame
-BOX = _layout("BoxOffsets", [("p", 3), ("q", 4), ("v", 3), ("w", 3)])
+#: [m/s] and angular velocity [rad/s], world frame; ``grow`` [m]: the envelope inflated by this
+#: distance (the shape model's inflation by a sphere), what a lost object could have travelled
+#: since its hold (0 while it is tracked)
+BOX = _layout("BoxOffsets", [("p", 3), ("q", 4), ("v", 3), ("w", 3), ("grow", 1)])
 #: what the tick writes: commanded xdot [m/s], qdot [rad/s] after speed scaling, the speed ratio
 #: max|q̇_i|/q̇max_i before scaling, Γ of the box and the table, |f(x)| [m/s]
 OUT = _layout(

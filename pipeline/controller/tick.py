@@ -31,9 +31,9 @@ from pipeline import so3
 from pipeline.avoidance.cbf import filter_kernel
 from pipeline.avoidance.kernels import modulate_point3_kernel, scratch_size
 from pipeline.avoidance.modes import AvoidanceMode, sees_obstacle_velocity
-from pipeline.controller.layout import O_AT, P_AT, ROW
+from pipeline.controller.layout import B_AT, O_AT, P_AT, ROW
 from pipeline.controller.wholearm import wholearm_qdot
-from pipeline.geometry.shapes import shape_term
+from pipeline.geometry.shapes import minkowski_factor3, shape_term
 from pipeline.seds.model import packed_layout
 
 __all__ = ["ArmArrays", "TickBuffers", "advance_reference", "arm_tick", "boxes_tick", "control_tick"]
@@ -411,6 +411,39 @@ class ArmArrays(NamedTuple):
     iws: np.ndarray
 
 
+_GROW = B_AT.grow  # the estimate's growth [m] (older callers pass the 13 entries before it)
+
+
+@numba.njit(cache=True, inline="always")
+def _box_scale(box: np.ndarray, P: np.ndarray, rows: np.ndarray, b: int) -> None:  # pragma: no cover
+    """The scaled lengths of box row ``rows[b]``: ``η a`` times the speed margin
+    ``1 + speed_gain |v|`` (a faster box gets a larger envelope), inflated by the estimate's
+    ``grow`` distance (a lost object, :data:`~pipeline.controller.layout.BOX`) with the shape
+    model's rule ``s + c ρ`` (:func:`~pipeline.geometry.shapes.minkowski_factor3`). Rewritten only
+    when either applies or the row still carries an earlier tick's growth; else the packed
+    lengths stay as they are."""
+    gain = 1.0
+    if P[P_AT.speed_gain] > 0.0:
+        gain = 1.0 + P[P_AT.speed_gain] * math.sqrt(box[7] * box[7] + box[8] * box[8] + box[9] * box[9])
+    grow = box[_GROW] if box.shape[0] > _GROW else 0.0
+    s0 = P[P_AT.box_scale] * gain
+    s1 = P[P_AT.box_scale + 1] * gain
+    s2 = P[P_AT.box_scale + 2] * gain
+    if grow > 0.0:
+        c = minkowski_factor3(s0, s1, s2, rows[b, ROW.p], rows[b, ROW.p + 1], rows[b, ROW.p + 2])
+        s0, s1, s2 = s0 + c * grow, s1 + c * grow, s2 + c * grow
+    elif (
+        gain == 1.0
+        and rows[b, ROW.scale] == s0
+        and rows[b, ROW.scale + 1] == s1
+        and rows[b, ROW.scale + 2] == s2
+    ):
+        return
+    rows[b, ROW.scale] = s0
+    rows[b, ROW.scale + 1] = s1
+    rows[b, ROW.scale + 2] = s2
+
+
 @numba.njit(cache=True)
 def control_tick(
     x: np.ndarray,
@@ -461,10 +494,7 @@ def _tick(x: np.ndarray, J: np.ndarray, q: np.ndarray, b: TickBuffers) -> None: 
     for i_box in range(nb):
         box = b.boxes[i_box]
         _fill_box_row(box, P, _sees_velocity(mode), rows, i_box)
-        if P[P_AT.speed_gain] > 0.0:  # speed-dependent margin: a faster box gets a larger envelope
-            gain = 1.0 + P[P_AT.speed_gain] * math.sqrt(box[7] * box[7] + box[8] * box[8] + box[9] * box[9])
-            for i in range(3):
-                rows[i_box, ROW.scale + i] = P[P_AT.box_scale + i] * gain
+        _box_scale(box, P, rows, i_box)
         gb = _row_gamma(x, rows[i_box], n, v)
         if gb < gbox:
             gbox = gb

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import ClassVar
 
 from pipeline.config import bounded, check_bounds, require
 from pipeline.geometry.paper import ANCHORS, DEFAULT_ANCHOR, DEFAULT_MAX_POWER, PAPER_BOX_SIZE, PAPER_ETA
@@ -219,7 +220,10 @@ class SensingConfig:
     lever arm: without this a box resting 1 m away kept the arm centimetres off its target).
     ``rest_window = 0`` turns it off. An object whose newest frame is older than ``hold_after``
     [s] (a tracker that lost it) is held at the pose predicted for that moment, at rest: the
-    estimate is not extrapolated on for ever along a velocity nobody confirms.
+    estimate is not extrapolated on for ever along a velocity nobody confirms. Its envelope then
+    grows by what it may have travelled since: ``max(|v|, lost_speed)`` [m/s] (``|v|`` its
+    predicted speed at the hold) times the time since the hold, at most ``lost_growth_max`` [m]
+    (the shape model's inflation by a sphere of that radius; back to its size with the next frame).
     """
 
     rate: float = bounded(240.0, ge=1, le=10000, unit="Hz")
@@ -237,6 +241,8 @@ class SensingConfig:
     rest_angle_deg: float = bounded(5.0, ge=0, le=180, unit="deg")
     rest_min_span: float = bounded(0.025, ge=0, le=10, unit="s")
     hold_after: float = bounded(0.1, gt=0, le=60, unit="s")
+    lost_speed: float = bounded(0.5, ge=0, le=100, unit="m/s")
+    lost_growth_max: float = bounded(0.3, ge=0, le=10, unit="m")
 
     def __post_init__(self) -> None:
         check_bounds(self, "sensing")
@@ -384,7 +390,12 @@ class PhysicsConfig:
 
 @dataclass(frozen=True)
 class DodgeConfig:
-    """All settings of ``pipeline simulate``."""
+    """All settings of ``pipeline simulate`` (and of ``pipeline serve``'s controller). The same file
+    may hold a ``[node]`` table, the deployed node's watchdogs
+    (:class:`pipeline.runtime.node.NodeConfig`), which ``pipeline serve`` reads and the simulation
+    ignores."""
+
+    OTHER_TABLES: ClassVar[tuple[str, ...]] = ("node",)
 
     scenario: Scenario = field(default_factory=Scenario)
     presets: Presets = field(default_factory=Presets)
