@@ -784,6 +784,7 @@ class BenchName(str, Enum):
     control = "control"
     campaign = "campaign"
     runtime = "runtime"
+    soak = "soak"
     ingest = "ingest"
     envelope = "envelope"
 
@@ -798,14 +799,21 @@ def bench(
         int | None,
         typer.Option("--trials", help="campaign only: trials (>= 100: the throughput variant, e.g. 200)."),
     ] = None,
+    seconds: Annotated[
+        float | None, typer.Option("--seconds", help="soak only: length of the 1 kHz run [s] (default 600).")
+    ] = None,
 ) -> None:
     """Timing and accuracy benchmarks; print figures and ratios against a reference in the same run."""
     import importlib
 
     if trials is not None and name is not BenchName.campaign:
         raise _fail("--trials is an option of `pipeline bench campaign` only")
+    if seconds is not None and name is not BenchName.soak:
+        raise _fail("--seconds is an option of `pipeline bench soak` only")
     module = importlib.import_module(f"pipeline.bench.{name.value}")
-    extra = {"trials": trials} if trials is not None else {}
+    extra: dict[str, Any] = {"trials": trials} if trials is not None else {}
+    if seconds is not None:
+        extra["seconds"] = seconds
     _emit(module.run(out=out, quick=quick, shapes=shapes, progress=Progress(), **extra))
 
 

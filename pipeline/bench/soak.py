@@ -1,0 +1,347 @@
+"""``pipeline bench soak [--seconds S] [--transport zenoh|dds]``: the dodge node at 1 kHz for a long run.
+
+The deployment goal is a node that keeps a 1 kHz robot driver served for minutes on end. Here:
+
+- **the node**: ``pipeline serve`` as it ships (:func:`pipeline.sil.host.serve_node`, default
+  ``[node]`` watchdogs, no SIL topics, no recording) in its own spawned process;
+- **a robot driver** in this process, a plain client of the documented topics: it publishes
+  ``joint_states`` at 1 kHz on an absolute schedule (``t0 + k ms``, sleeping, then spinning for the
+  last 0.2 ms; its stamps are the robot clock) and follows each ``joint_command`` as an ideal
+  position servo (the next state is the command's position and velocity);
+- **a motion-capture tracker** in the same loop: ``obstacles/box/pose`` at 240 Hz, a box sliding on
+  the table back and forth through the arm's target at 0.8 m/s (one pass every 3 s, so the node
+  dodges part of the time), each frame stamped 8 ms before it is sent (the capture time).
+
+Figures, all over the whole run: measured by the driver, the joint state → command round trip
+(publish to the command's arrival; p50/p99/max [µs]), answers later than 1 ms (the next state's
+due time), lost states (never answered), its own send lateness; measured by the node
+(:meth:`pipeline.runtime.node.Node.summary`), its compute per tick, arrival → publish, tracker
+capture → command, period error (arrival intervals − 1 ms: the driver's and the transport's
+jitter), missed deadlines, drops and limit clamps. The reference in the same run: the same
+controller's ``command`` called in process on the same joint states (the ideal servo's, replayed
+after the run). Goals (issue 19, on a dedicated core): state → command p99 ≤ 500 µs, period error
+p99 ≤ 200 µs, ≤ 0.1 % later than 1 ms, compute p99 ≤ 50 µs, capture → command p99 ≤ 2 ms, 0 lost;
+a shared 2-core box prints its load beside them.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.artifacts import make_header, save_json
+from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.bench.common import Progress
+from pipeline.controller.api import JointState, TrackerFrame
+from pipeline.errors import ConfigError, DataError
+from pipeline.runtime import messages
+from pipeline.runtime.node import TOPIC_COMMAND, TOPIC_STATE, obstacle_topic
+from pipeline.runtime.transport import Received, free_port, open_transport
+from pipeline.sim.commands import load_inputs
+from pipeline.sim.trial import build_controller, prepare
+
+#: the run's length [s] (``--quick``: QUICK_SECONDS)
+SECONDS = 600.0
+QUICK_SECONDS = 20.0
+PERIOD = 0.001  # [s] the driver's joint-state period
+TRACKER_RATE = 240.0  # [Hz]
+TRACKER_LATENCY = 0.008  # [s] capture -> send
+BOX_SPEED = 0.8  # [m/s]
+BOX_SWEEP = 1.2  # [m] the box slides between y_target ± this
+GOALS = {
+    "state_to_command_us_p99": 500.0,
+    "period_error_us_p99": 200.0,
+    "late_fraction": 0.001,
+    "compute_us_p99": 50.0,
+    "capture_to_command_ms_p99": 2.0,
+}
+
+
+def _node_process(kind: str, opts: dict[str, Any], ready: Any, stop: Any, result: Any) -> None:
+    from pipeline.sil.host import serve_node
+
+    ctx = load_inputs()
+    summary = serve_node(
+        ctx, AvoidanceMode.DYNAMIC, {"kind": kind, **opts}, ready=ready.put, stop=stop, signals=False
+    )
+    result.put(summary)
+
+
+def box_position(t: float, centre: np.ndarray, z: float) -> np.ndarray:
+    """The soak's box at time ``t`` [s]: sliding along y through ``centre`` (x, y) at
+    :data:`BOX_SPEED`, back and forth between ``y ± BOX_SWEEP`` (a triangle wave), at height ``z``."""
+    span = 2.0 * BOX_SWEEP
+    s = (t * BOX_SPEED) % (2.0 * span)
+    y = -BOX_SWEEP + (s if s <= span else 2.0 * span - s)
+    return np.array([float(centre[0]), float(centre[1]) + y, z])
+
+
+class _Frames:
+    """The tracker's schedule: frame ``j`` captured at ``base + j / TRACKER_RATE`` (robot clock),
+    sent with the first joint state due at least ``TRACKER_LATENCY`` later."""
+
+    def __init__(self, base: float, target: np.ndarray, z: float) -> None:
+        self.base, self.target, self.z = base, target, z
+        self.j = 0
+
+    def due(self, k: int) -> list[tuple[float, np.ndarray]]:
+        """The frames to send with state ``k`` (at ``base + k PERIOD``): ``(capture stamp, position)``."""
+        out = []
+        t = k * PERIOD
+        while self.j / TRACKER_RATE + TRACKER_LATENCY <= t + 1e-9:
+            tc = self.base + self.j / TRACKER_RATE
+            out.append((tc, box_position(tc, self.target, self.z)))
+            self.j += 1
+        return out
+
+
+def _stats(v: np.ndarray, scale: float) -> dict[str, float]:
+    if v.size == 0:
+        return {"n": 0}
+    v = v * scale
+    return {
+        "n": int(v.size),
+        "p50": float(np.percentile(v, 50)),
+        "p99": float(np.percentile(v, 99)),
+        "max": float(v.max()),
+    }
+
+
+class _Driver:
+    """The robot driver and the tracker of the soak (module docstring), on one transport."""
+
+    def __init__(self, tr: Any, joints: tuple[str, ...], q0: np.ndarray, n: int) -> None:
+        self.joints = joints
+        self.q = q0.copy()
+        self.v = np.zeros_like(q0)
+        self.sent = np.full(n, np.nan)  # perf_counter of each state's publish
+        self.answered = np.full(n, np.nan)  # ... of its command's arrival
+        self.states: list[np.ndarray] = []  # the positions sent (the in-process replay)
+        self.lock = threading.Lock()
+        self.bad = 0
+        self.base = 0.0  # [s] the robot clock at state 0 of the run
+        self.got = threading.Event()  # a command arrived (discovery)
+        self.pub = tr.publisher(TOPIC_STATE, messages.JOINT_STATE)
+        self.pose = tr.publisher(obstacle_topic("box"), messages.POSE_STAMPED)
+        self.sub = tr.subscribe(TOPIC_COMMAND, messages.JOINT_STATE, self._on_command)
+
+    def _on_command(self, rx: Received) -> None:
+        now = time.perf_counter()
+        try:
+            cmd = messages.decode_command(rx.payload, self.joints)
+        except DataError:
+            self.bad += 1
+            return
+        self.got.set()
+        k = round((cmd.stamp - self.base) / PERIOD)
+        with self.lock:
+            if 0 <= k < len(self.answered) and math.isnan(self.answered[k]):
+                self.answered[k] = now
+            self.q, self.v = cmd.position, cmd.velocity  # the ideal position servo
+
+    def state(self, k: int, stamp: float) -> None:
+        """Publish state ``k`` of the run (``k < 0``: discovery, not counted) stamped ``stamp`` [s]."""
+        with self.lock:
+            q, v = self.q.copy(), self.v.copy()
+        payload = messages.encode_joint_state(JointState(stamp, q, v), self.joints)
+        if k >= 0:
+            self.states.append(q)
+            self.sent[k] = time.perf_counter()
+        self.pub.publish(payload)
+
+    def frame(self, t_capture: float, position: np.ndarray) -> None:
+        fr = TrackerFrame("box", t_capture, position, np.array([1.0, 0.0, 0.0, 0.0]))
+        self.pose.publish(messages.encode_tracker_frame(fr))
+
+
+def soak(seconds: float, kind: str = "zenoh", say: Progress | None = None) -> dict[str, Any]:
+    """Run the soak (module docstring) for ``seconds`` over ``kind``; returns its figures."""
+    ctx = load_inputs()
+    prep = prepare(ctx)
+    joints = tuple(prep.scene.joint_names)
+    target = np.asarray(prep.target, dtype=float)
+    z_box = 0.5 * float(prep.scene.box_size[2])
+    n = round(seconds / PERIOD)
+    spawn = mp.get_context("spawn")
+    ready, stop, result = spawn.Queue(), spawn.Event(), spawn.Queue()
+    domain = int(np.random.default_rng().integers(100, 230))
+    node_opts: dict[str, Any] = {"domain": domain}
+    drv_opts: dict[str, Any] = {"domain": domain}
+    if kind == "zenoh":
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        node_opts["listen"], drv_opts["connect"] = [ep], [ep]
+    proc = spawn.Process(target=_node_process, args=(kind, node_opts, ready, stop, result), daemon=True)
+    proc.start()
+    node_summary: dict[str, Any] = {}
+    tr = None
+    first = 0.0
+    try:
+        t_end = time.monotonic() + 180.0
+        while True:
+            try:
+                ready.get(timeout=0.2)
+                break
+            except queue.Empty:
+                if not proc.is_alive() or time.monotonic() > t_end:
+                    raise DataError(
+                        f"bench soak: the node process did not start (exit code {proc.exitcode})"
+                    ) from None
+        tr = open_transport(kind, **drv_opts)
+        drv = _Driver(tr, joints, np.asarray(prep.q_home, dtype=float), n)
+        # discovery: states every 10 ms (with frames) until the node answers; the run's robot
+        # clock goes on from there (no stamp jump for the node's clock watchdog)
+        t_disc = time.monotonic() + 30.0
+        warm = 0
+        while not drv.got.is_set():
+            stamp = (
+                1.0 + warm * PERIOD
+            )  # (the robot clock starts at 1 s: frames captured before stay positive)
+            drv.state(-1, stamp)  # a state first: a frame ahead of every joint state counts as future
+            drv.frame(stamp - TRACKER_LATENCY, box_position(stamp - TRACKER_LATENCY, target, z_box))
+            warm += 1
+            drv.got.wait(0.01)
+            if time.monotonic() > t_disc:
+                raise DataError(f"bench soak: no command from the node over {kind} within 30 s")
+        time.sleep(0.05)
+        drv.base = base = 1.0 + (warm + 1) * PERIOD
+        lateness = np.zeros(n)
+        frames = _Frames(base, target, z_box)
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(5e-5)  # the spin below must not keep the command callback waiting
+        try:
+            t0 = time.perf_counter() + 0.05
+            next_say = 0
+            for k in range(n):
+                due = t0 + k * PERIOD
+                now = time.perf_counter()
+                if due - now > 2e-4:
+                    time.sleep(due - now - 2e-4)
+                while time.perf_counter() < due:
+                    pass
+                lateness[k] = time.perf_counter() - due
+                for tc, pos in frames.due(k):
+                    drv.frame(tc, pos)
+                drv.state(k, base + k * PERIOD)
+                if say is not None and k >= next_say:
+                    say(k, n, f"{kind} soak")
+                    next_say += round(10.0 / PERIOD)
+            time.sleep(0.2)  # the last answers
+        finally:
+            sys.setswitchinterval(switch)
+        first = base
+    finally:
+        stop.set()
+        try:
+            node_summary = result.get(timeout=30.0)
+        except queue.Empty:
+            node_summary = {}
+        proc.join(timeout=15.0)
+        if proc.is_alive():
+            proc.terminate()
+        if tr is not None:
+            tr.close()
+    rt = drv.answered - drv.sent
+    answered = np.isfinite(rt)
+    late = ~answered | (rt > PERIOD)
+    lat = node_summary.get("latency", {})
+    ref = _replay(ctx, drv.states, first, target, z_box)
+    return {
+        "transport": kind,
+        "seconds": seconds,
+        "states": n,
+        "answered": int(answered.sum()),
+        "lost": int(n - answered.sum()),
+        "late": int(late.sum()),
+        "late_fraction": float(late.mean()) if n else math.nan,
+        "state_to_command_us": _stats(rt[answered], 1e6),
+        "driver_lateness_us": _stats(lateness, 1e6),
+        "node": {name: lat.get(name, {}) for name in lat},
+        "node_counts": node_summary.get("counts", {}),
+        "node_drops": node_summary.get("drops", {}),
+        "node_violations": node_summary.get("violations", {}),
+        "in_process_compute_us": _stats(ref, 1e6),
+        "load_average": os.getloadavg()[0],
+    }
+
+
+def _replay(ctx: Any, states: list[np.ndarray], base: float, target: np.ndarray, z_box: float) -> np.ndarray:
+    """Seconds per in-process ``Controller.command`` on the joint states the driver sent, with the
+    same box frames (the reference of the node's compute)."""
+    ctrl = build_controller(ctx, AvoidanceMode.DYNAMIC)
+    frames = _Frames(base, target, z_box)
+    out = np.empty(len(states))
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    for k, q in enumerate(states):
+        for tc, pos in frames.due(k):
+            ctrl.tracker_frame(TrackerFrame("box", tc, pos, quat))
+        st = JointState(base + k * PERIOD, q, np.zeros_like(q))
+        t0 = time.perf_counter()
+        ctrl.command(st)
+        out[k] = time.perf_counter() - t0
+    return out
+
+
+def _goal(value: float, goal: float) -> str:
+    return "meets" if value <= goal else "misses"
+
+
+def lines_of(fig: dict[str, Any]) -> list[str]:
+    """The printed figures of one :func:`soak` result."""
+    kind, node = fig["transport"], fig["node"]
+    s2c, drv = fig["state_to_command_us"], fig["driver_lateness_us"]
+    comp, ref = node.get("compute_us", {}), fig["in_process_compute_us"]
+    per, c2c = node.get("period_error_us", {}), node.get("capture_to_command_ms", {})
+    arr = node.get("state_to_command_us", {})
+    nan = math.nan
+    late_pct = 100.0 * fig["late_fraction"]
+    return [
+        f"{kind}: {fig['seconds']:.0f} s at 1 kHz, {fig['states']} joint states, {fig['answered']} answered, "
+        f"{fig['lost']} lost, {fig['late']} later than 1 ms ({late_pct:.3f} %, goal <= "
+        f"{100 * GOALS['late_fraction']:.1f} %: {_goal(fig['late_fraction'], GOALS['late_fraction'])})",
+        f"{kind}: joint state -> command (driver: publish to arrival) {s2c.get('p50', nan):.0f} µs median, "
+        f"p99 {s2c.get('p99', nan):.0f} µs, max {s2c.get('max', nan):.0f} µs (goal p99 <= "
+        f"{GOALS['state_to_command_us_p99']:.0f}: {_goal(s2c.get('p99', nan), GOALS['state_to_command_us_p99'])}); "
+        f"in the node (arrival to publish) {arr.get('p50', nan):.0f} / p99 {arr.get('p99', nan):.0f} µs",
+        f"{kind}: node compute {comp.get('p50', nan):.0f} µs median, p99 {comp.get('p99', nan):.0f} µs "
+        f"(goal p99 <= {GOALS['compute_us_p99']:.0f}: {_goal(comp.get('p99', nan), GOALS['compute_us_p99'])}); "
+        f"in process on the same states {ref.get('p50', nan):.0f} / p99 {ref.get('p99', nan):.0f} µs",
+        f"{kind}: period error at the node p99 {per.get('p99', nan):.0f} µs (goal <= "
+        f"{GOALS['period_error_us_p99']:.0f}: {_goal(per.get('p99', nan), GOALS['period_error_us_p99'])}; the driver's "
+        f"own send lateness p99 {drv.get('p99', nan):.0f} µs); tracker capture -> command p99 "
+        f"{c2c.get('p99', nan):.2f} ms (goal <= {GOALS['capture_to_command_ms_p99']:.0f}: "
+        f"{_goal(c2c.get('p99', nan), GOALS['capture_to_command_ms_p99'])}; includes the tracker's "
+        f"{TRACKER_LATENCY * 1e3:.0f} ms)",
+        f"{kind}: node drops {sum(fig['node_drops'].values())}, limit clamps {sum(fig['node_violations'].values())}; "
+        f"load average {fig['load_average']:.1f} on {os.cpu_count()} CPUs",
+    ]
+
+
+def run(
+    out: Path | None,
+    quick: bool,
+    shapes: str | None,
+    progress: Progress | None,
+    seconds: float | None = None,
+) -> list[str]:
+    """``pipeline bench soak``: zenoh for ``seconds`` (default :data:`SECONDS`; ``--quick``:
+    :data:`QUICK_SECONDS` on zenoh and on DDS each)."""
+    if seconds is not None and not seconds > 0:
+        raise ConfigError(f"--seconds must be positive, got {seconds}")
+    secs = seconds if seconds is not None else (QUICK_SECONDS if quick else SECONDS)
+    kinds = ("zenoh", "dds") if quick else ("zenoh",)
+    say = progress or (lambda done, total, label: None)
+    figures = [soak(secs, kind, say) for kind in kinds]
+    lines = [line for fig in figures for line in lines_of(fig)]
+    if out is not None:
+        save_json(out, make_header("bench", params={"seconds": secs, "quick": quick}, runs=figures))
+        lines.append(f"wrote {out}")
+    return lines
