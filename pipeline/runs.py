@@ -551,6 +551,9 @@ class RunHeader:
     inputs: Mapping[str, str] = field(default_factory=dict)
     params: Mapping[str, Any] = field(default_factory=dict)
     scene: Mapping[str, Any] | None = None
+    #: the config class's defaults as plain data (not written): on resume, a key that the old
+    #: ``run.json``'s config lacks (a setting added since) counts as its default
+    config_defaults: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if "scene" in self.params:
@@ -583,7 +586,10 @@ class RunHeader:
     def differences(self, old: Mapping[str, Any]) -> list[str]:
         """What an existing ``run.json`` ``old`` says otherwise (inputs it lacks are not compared)."""
         out = []
-        if old.get("config") != _plain(dict(self.config)):
+        old_config = old.get("config")
+        if self.config_defaults is not None and isinstance(old_config, Mapping):
+            old_config = _with_defaults(old_config, _plain(dict(self.config_defaults)))
+        if old_config != _plain(dict(self.config)):
             out.append("config")
         if old.get("avoidance") != self.avoidance:
             out.append("avoidance mode")
@@ -597,6 +603,18 @@ class RunHeader:
             if k not in out and k in old_digests and old_digests[k] != d
         ]
         return out
+
+
+def _with_defaults(old: Mapping[str, Any], defaults: Mapping[str, Any]) -> dict[str, Any]:
+    """``old`` with every key of ``defaults`` it lacks added (tables merged recursively); keys
+    only ``old`` has stay (a setting since removed is a difference)."""
+    out = dict(old)
+    for k, d in defaults.items():
+        if k not in out:
+            out[k] = d
+        elif isinstance(out[k], Mapping) and isinstance(d, Mapping):
+            out[k] = _with_defaults(out[k], d)
+    return out
 
 
 def _digest(name: str) -> str | None:

@@ -287,3 +287,21 @@ def test_resume_sweeps_the_temps_of_a_multi_mode_folder(tmp_path: Path):
     )
     assert _temps(run) == []
     assert (run / "metrics.json").is_file() and (run / "none" / "trials" / "000.json").is_file()
+
+
+def test_a_folder_from_before_a_new_setting_resumes_while_that_setting_is_its_default(tmp_path: Path):
+    """A config key added since a folder was made (absent from its run.json) counts as its default
+    on resume: the folder resumes while the run keeps the default, and is refused once it does not."""
+    defaults = {"box": {"size": [0.1, 0.2, 0.3]}, "sensing": {"hold_after": 0.1, "lost_speed": 0.5}}
+    rf = RunFolder(tmp_path / "run")
+    rf.open(_header(config={"box": {"size": (0.1, 0.2, 0.3)}, "sensing": {"hold_after": 0.1}}))
+    now = {"box": {"size": (0.1, 0.2, 0.3)}, "sensing": {"hold_after": 0.1, "lost_speed": 0.5}}
+    rf.open(_header(config=now, config_defaults=defaults))  # resumed; run.json now lists the new key
+    assert load_json(rf.run_json)["config"]["sensing"]["lost_speed"] == 0.5
+    rf2 = RunFolder(tmp_path / "run2")
+    rf2.open(_header(config={"box": {"size": (0.1, 0.2, 0.3)}, "sensing": {"hold_after": 0.1}}))
+    changed = {"box": {"size": (0.1, 0.2, 0.3)}, "sensing": {"hold_after": 0.1, "lost_speed": 2.0}}
+    with pytest.raises(RunMismatchError, match=r"differs: config"):
+        rf2.open(_header(config=changed, config_defaults=defaults))
+    with pytest.raises(RunMismatchError, match=r"differs: config"):  # without defaults: compared as written
+        rf2.open(_header(config=now))

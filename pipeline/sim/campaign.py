@@ -249,6 +249,7 @@ def run_campaign(
             seed=specs[0].seed if specs else None,
             trials=len(specs),
             config=to_dict(context.config),
+            config_defaults=to_dict(DodgeConfig()),
             inputs={"model": context.model_name, "shape": context.shape_name, "robot": robot},
             params=dict(run_info or {}),
         )

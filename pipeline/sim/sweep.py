@@ -36,6 +36,7 @@ from pipeline.config import to_dict
 from pipeline.errors import ConfigError
 from pipeline.runs import Aggregate, RunFolder, RunHeader, aggregate
 from pipeline.sim.backends import Backend, Job, Outcome, TrialError, failure_summary, make_backend
+from pipeline.sim.config import DodgeConfig
 from pipeline.sim.grid import Axis, Cell, make_cells, parse_grid
 from pipeline.sim.sweep_folder import (
     ENVELOPE_THRESHOLD,
@@ -152,6 +153,7 @@ def _plan(
                     seed=seed,
                     trials=n,
                     config=to_dict(cell.config),
+                    config_defaults=to_dict(DodgeConfig()),
                     inputs=inputs,
                     params={"sweep_cell": cell.id, "cell": cell.values},
                     scene=scene,
