@@ -174,6 +174,42 @@ def test_enforce_limits_clamps_each_kind():
     assert kinds == ()
 
 
+def test_enforce_limits_keeps_every_limit_and_leaves_a_legal_command_alone():
+    """Random commands (half of them far outside): the clamped one keeps every limit, each kind is
+    named exactly when a clamp of that kind moved a value, and a command inside the limits comes
+    back unchanged."""
+    rng = np.random.default_rng(7)
+    lo, hi, vmax, amax = LIMITS.lower, LIMITS.upper, LIMITS.velocity, LIMITS.acceleration
+    tol = 1e-12
+    for i in range(2000):
+        last = JointCommand(0.0, rng.uniform(lo, hi), rng.uniform(-vmax, vmax))
+        wild = i % 2 == 0
+        q = last.position + rng.normal(0, 0.05 if wild else 1e-4, 7) * (vmax * DT if not wild else 1.0)
+        v = last.velocity + rng.normal(0, 5.0 if wild else 1e-3, 7) * (amax * DT if not wild else 1.0)
+        qc, vc, kinds = enforce_limits(q, v, LIMITS, last, DT)
+        assert np.all(qc >= lo - tol) and np.all(qc <= hi + tol)
+        assert np.all(np.abs(vc) <= vmax + tol)
+        # the position clamp may zero a velocity (never grow one): the acceleration bound then
+        # holds for the velocity before that zeroing
+        kept = vc != 0.0
+        assert np.all(np.abs(vc - last.velocity)[kept] <= amax[kept] * DT + 1e-9)
+        inside_range = np.all((q >= lo) & (q <= hi))
+        if inside_range:
+            assert np.all(np.abs(qc - last.position) <= vmax * DT + 1e-9)
+        legal = (
+            inside_range
+            and np.all(np.abs(v) <= vmax)
+            and np.all(np.abs(v - last.velocity) <= amax * DT)
+            and np.all(np.abs(q - last.position) <= vmax * DT)
+        )
+        if legal:
+            assert kinds == ()
+            np.testing.assert_array_equal(qc, q)
+            np.testing.assert_array_equal(vc, v)
+        else:
+            assert kinds, (q, v)
+
+
 def test_limits_and_config_are_checked():
     with pytest.raises(ConfigError, match="velocity must be positive"):
         JointLimits(np.zeros(7) - 1, np.ones(7), np.zeros(7), np.ones(7))
