@@ -45,6 +45,7 @@ from pipeline.controller.api import JointState, TrackerFrame
 from pipeline.errors import ConfigError, DataError
 from pipeline.runtime import messages
 from pipeline.runtime.node import TOPIC_COMMAND, TOPIC_STATE, obstacle_topic
+from pipeline.runtime.pacing import wait_until
 from pipeline.runtime.transport import Received, free_port, open_transport
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.trial import build_controller, prepare
@@ -221,13 +222,7 @@ def soak(seconds: float, kind: str = "zenoh", say: Progress | None = None) -> di
             t0 = time.perf_counter() + 0.05
             next_say = 0
             for k in range(n):
-                due = t0 + k * PERIOD
-                now = time.perf_counter()
-                if due - now > 2e-4:
-                    time.sleep(due - now - 2e-4)
-                while time.perf_counter() < due:
-                    pass
-                lateness[k] = time.perf_counter() - due
+                lateness[k] = wait_until(t0 + k * PERIOD)
                 for tc, pos in frames.due(k):
                     drv.frame(tc, pos)
                 drv.state(k, base + k * PERIOD)

@@ -31,6 +31,7 @@ import numpy as np
 
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.errors import ConfigError, DataError
+from pipeline.runtime.pacing import wait_until
 from pipeline.runtime.transport import free_port, open_transport
 from pipeline.sil.remote import RemoteController
 from pipeline.sim.context import TrialContext, prepare
@@ -170,13 +171,7 @@ def run_realtime(
     def pace(step: int) -> bool:
         if stop is not None and step % 100 == 0 and stop.is_set():
             return True
-        due = t0 + step * dt
-        now = time.perf_counter()
-        if due - now > 2e-4:
-            time.sleep(due - now - 2e-4)
-        while time.perf_counter() < due:
-            pass
-        period_error.append(time.perf_counter() - due)
+        period_error.append(wait_until(t0 + step * dt))
         return False
 
     run_in_process(plant, ctrl, pace=pace, on_step=on_step)

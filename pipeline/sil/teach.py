@@ -65,6 +65,7 @@ from pipeline.controller.api import JointState
 from pipeline.errors import ConfigError, DataError
 from pipeline.runtime.kinematics import FlangeKinematics
 from pipeline.runtime.messages import MessageError, decode_joint_state, encode_joint_state, stamp_to_time
+from pipeline.runtime.pacing import wait_until
 from pipeline.runtime.transport import Received, Subscription, Transport, open_transport
 
 __all__ = [
@@ -867,15 +868,8 @@ def teach_plant(
         for k in range(n):
             if k % 100 == 0 and stop.is_set():
                 break
-            if realtime:
-                due = t0 + k * dt
-                now = time.perf_counter()
-                if due - now > 2e-4:
-                    time.sleep(due - now - 2e-4)
-                while time.perf_counter() < due:
-                    pass
-                if time.perf_counter() - due > dt:
-                    late += 1
+            if realtime and wait_until(t0 + k * dt) > dt:
+                late += 1
             pub.publish(encode_joint_state(JointState(float(stamps[k]), plan.q[k], plan.qdot[k]), joints))
             sent += 1
             if k in events:
