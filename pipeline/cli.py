@@ -417,6 +417,15 @@ def serve(
     live: Annotated[
         int | None, typer.Option("--live", min=0, max=65535, help="Serve a Foxglove live view on this port.")
     ] = None,
+    priority: Annotated[
+        int | None,
+        typer.Option(
+            "--priority", min=1, max=99, help="Real-time SCHED_FIFO priority (Linux; root or CAP_SYS_NICE)."
+        ),
+    ] = None,
+    cpu: Annotated[
+        list[int] | None, typer.Option("--cpu", help="Pin the node to this CPU (repeat for several).")
+    ] = None,
 ) -> None:
     """Run the dodge controller as a ROS 2 node: joint states in, joint commands out, at the robot's rate."""
     from pipeline.config import load_config
@@ -426,6 +435,10 @@ def serve(
 
     ctx = load_inputs(config=config, model=model, shape=shape, robot=robot)
     node_config = load_config(NodeConfig, config, section="node")  # the file's [node] table
+    if priority is not None or cpu:
+        from pipeline.runtime.pacing import set_scheduling
+
+        _emit(f"scheduling: {set_scheduling(priority, cpu or None)}")  # before the transport's threads start
     opts = _transport_options(transport, namespace, domain, listen, connect, "listen")
     summary = serve_node(
         ctx,
@@ -802,18 +815,26 @@ def bench(
     seconds: Annotated[
         float | None, typer.Option("--seconds", help="soak only: length of the 1 kHz run [s] (default 600).")
     ] = None,
+    priority: Annotated[
+        int | None,
+        typer.Option(
+            "--priority", min=1, max=99, help="soak only: SCHED_FIFO priority of the node and the driver."
+        ),
+    ] = None,
 ) -> None:
     """Timing and accuracy benchmarks; print figures and ratios against a reference in the same run."""
     import importlib
 
     if trials is not None and name is not BenchName.campaign:
         raise _fail("--trials is an option of `pipeline bench campaign` only")
-    if seconds is not None and name is not BenchName.soak:
-        raise _fail("--seconds is an option of `pipeline bench soak` only")
+    if (seconds is not None or priority is not None) and name is not BenchName.soak:
+        raise _fail("--seconds and --priority are options of `pipeline bench soak` only")
     module = importlib.import_module(f"pipeline.bench.{name.value}")
     extra: dict[str, Any] = {"trials": trials} if trials is not None else {}
     if seconds is not None:
         extra["seconds"] = seconds
+    if priority is not None:
+        extra["priority"] = priority
     _emit(module.run(out=out, quick=quick, shapes=shapes, progress=Progress(), **extra))
 
 

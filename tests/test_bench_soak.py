@@ -37,3 +37,32 @@ def test_a_short_soak_answers_every_received_state_once() -> None:
     assert fig["in_process_compute_us"]["n"] == fig["states"]
     assert fig["node"]["compute_us"]["n"] == counts["states"]
     assert len(lines_of(fig)) == 5
+
+
+def test_scheduling_requests_are_checked_and_applied() -> None:
+    """``--cpu`` / ``--priority``: an impossible request is a clear ConfigError; a possible one is
+    applied to this thread (SCHED_FIFO where the system permits it) and undone by reset."""
+    import os
+
+    import pytest
+
+    from pipeline.errors import ConfigError
+    from pipeline.runtime.pacing import reset_scheduling, set_scheduling
+
+    with pytest.raises(ConfigError, match="--priority must be in"):
+        set_scheduling(0)
+    with pytest.raises(ConfigError, match="--cpu 4096: cannot pin"):
+        set_scheduling(None, [4096])
+    before = os.sched_getaffinity(0)
+    try:
+        assert set_scheduling(None, sorted(before)) == f"CPUs {','.join(map(str, sorted(before)))}"
+        try:
+            desc = set_scheduling(10)
+        except ConfigError as e:  # an unprivileged user: the refusal says how to get it
+            assert "CAP_SYS_NICE" in str(e)
+        else:
+            assert desc == "SCHED_FIFO priority 10" and os.sched_getscheduler(0) == os.SCHED_FIFO
+    finally:
+        reset_scheduling()
+        os.sched_setaffinity(0, before)
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER

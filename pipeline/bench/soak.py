@@ -45,7 +45,7 @@ from pipeline.controller.api import JointState, TrackerFrame
 from pipeline.errors import ConfigError, DataError
 from pipeline.runtime import messages
 from pipeline.runtime.node import TOPIC_COMMAND, TOPIC_STATE, obstacle_topic
-from pipeline.runtime.pacing import wait_until
+from pipeline.runtime.pacing import reset_scheduling, set_scheduling, wait_until
 from pipeline.runtime.transport import Received, free_port, open_transport
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.trial import build_controller, prepare
@@ -67,9 +67,13 @@ GOALS = {
 }
 
 
-def _node_process(kind: str, opts: dict[str, Any], ready: Any, stop: Any, result: Any) -> None:
+def _node_process(
+    kind: str, opts: dict[str, Any], priority: int | None, ready: Any, stop: Any, result: Any
+) -> None:
     from pipeline.sil.host import serve_node
 
+    if priority is not None:
+        set_scheduling(priority)  # before the transport's threads start: they inherit it
     ctx = load_inputs()
     summary = serve_node(
         ctx, AvoidanceMode.DYNAMIC, {"kind": kind, **opts}, ready=ready.put, stop=stop, signals=False
@@ -164,8 +168,12 @@ class _Driver:
         self.pose.publish(messages.encode_tracker_frame(fr))
 
 
-def soak(seconds: float, kind: str = "zenoh", say: Progress | None = None) -> dict[str, Any]:
-    """Run the soak (module docstring) for ``seconds`` over ``kind``; returns its figures."""
+def soak(
+    seconds: float, kind: str = "zenoh", say: Progress | None = None, priority: int | None = None
+) -> dict[str, Any]:
+    """Run the soak (module docstring) for ``seconds`` over ``kind``; returns its figures.
+    ``priority``: the node process and the driver run at that ``SCHED_FIFO`` priority
+    (:func:`pipeline.runtime.pacing.set_scheduling`; the driver one below the node's)."""
     ctx = load_inputs()
     prep = prepare(ctx)
     joints = tuple(prep.scene.joint_names)
@@ -180,7 +188,9 @@ def soak(seconds: float, kind: str = "zenoh", say: Progress | None = None) -> di
     if kind == "zenoh":
         ep = f"tcp/127.0.0.1:{free_port()}"
         node_opts["listen"], drv_opts["connect"] = [ep], [ep]
-    proc = spawn.Process(target=_node_process, args=(kind, node_opts, ready, stop, result), daemon=True)
+    proc = spawn.Process(
+        target=_node_process, args=(kind, node_opts, priority, ready, stop, result), daemon=True
+    )
     proc.start()
     node_summary: dict[str, Any] = {}
     tr = None
@@ -196,6 +206,8 @@ def soak(seconds: float, kind: str = "zenoh", say: Progress | None = None) -> di
                     raise DataError(
                         f"bench soak: the node process did not start (exit code {proc.exitcode})"
                     ) from None
+        if priority is not None:
+            set_scheduling(max(priority - 1, 1))
         tr = open_transport(kind, **drv_opts)
         drv = _Driver(tr, joints, np.asarray(prep.q_home, dtype=float), n)
         # discovery: states every 10 ms (with frames) until the node answers; the run's robot
@@ -234,6 +246,7 @@ def soak(seconds: float, kind: str = "zenoh", say: Progress | None = None) -> di
             sys.setswitchinterval(switch)
         first = base
     finally:
+        reset_scheduling()
         stop.set()
         try:
             node_summary = result.get(timeout=30.0)
@@ -265,6 +278,7 @@ def soak(seconds: float, kind: str = "zenoh", say: Progress | None = None) -> di
         "node_violations": node_summary.get("violations", {}),
         "in_process_compute_us": _stats(ref, 1e6),
         "load_average": os.getloadavg()[0],
+        "priority": priority,
     }
 
 
@@ -316,7 +330,8 @@ def lines_of(fig: dict[str, Any]) -> list[str]:
         f"{_goal(c2c.get('p99', nan), GOALS['capture_to_command_ms_p99'])}; includes the tracker's "
         f"{TRACKER_LATENCY * 1e3:.0f} ms)",
         f"{kind}: node drops {sum(fig['node_drops'].values())}, limit clamps {sum(fig['node_violations'].values())}; "
-        f"load average {fig['load_average']:.1f} on {os.cpu_count()} CPUs",
+        f"load average {fig['load_average']:.1f} on {os.cpu_count()} CPUs; "
+        + (f"SCHED_FIFO priority {fig['priority']}" if fig.get("priority") else "default scheduling"),
     ]
 
 
@@ -326,6 +341,7 @@ def run(
     shapes: str | None,
     progress: Progress | None,
     seconds: float | None = None,
+    priority: int | None = None,
 ) -> list[str]:
     """``pipeline bench soak``: zenoh for ``seconds`` (default :data:`SECONDS`; ``--quick``:
     :data:`QUICK_SECONDS` on zenoh and on DDS each)."""
@@ -334,9 +350,10 @@ def run(
     secs = seconds if seconds is not None else (QUICK_SECONDS if quick else SECONDS)
     kinds = ("zenoh", "dds") if quick else ("zenoh",)
     say = progress or (lambda done, total, label: None)
-    figures = [soak(secs, kind, say) for kind in kinds]
+    figures = [soak(secs, kind, say, priority) for kind in kinds]
     lines = [line for fig in figures for line in lines_of(fig)]
     if out is not None:
-        save_json(out, make_header("bench", params={"seconds": secs, "quick": quick}, runs=figures))
+        params = {"seconds": secs, "quick": quick, "priority": priority}
+        save_json(out, make_header("bench", params=params, runs=figures))
         lines.append(f"wrote {out}")
     return lines
