@@ -299,6 +299,15 @@ def simulate(
     session: Annotated[
         Path | None, typer.Option("--session", help="With --transport: record the node's session MCAP.")
     ] = None,
+    priority: Annotated[
+        int | None,
+        typer.Option(
+            "--priority",
+            min=1,
+            max=99,
+            help="With --realtime: SCHED_FIFO priority of the node (the plant one below; root or CAP_SYS_NICE).",
+        ),
+    ] = None,
 ) -> None:
     """Run closed-loop MuJoCo dodge trials of the KUKA arm against a sliding, spinning box."""
     from pipeline.compose import simulate as run_simulate
@@ -315,9 +324,12 @@ def simulate(
             notify=_note,
             record=None if session is None else str(session),
             several=len(modes) > 1,
+            priority=priority,
         )
-    elif session is not None or not lockstep:
-        raise _fail("--session and --realtime need --transport")
+        if priority is not None and lockstep:
+            raise _fail("--priority needs --realtime (a lockstep run does not keep the wall clock)")
+    elif session is not None or not lockstep or priority is not None:
+        raise _fail("--session, --realtime and --priority need --transport")
 
     options = SimulateOptions(
         config=config,

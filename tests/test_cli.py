@@ -24,3 +24,17 @@ def test_bench_trials_is_a_campaign_option() -> None:
     assert_clean_error(
         run_cli("bench", "lasa", "--trials", "5"), "--trials is an option of `pipeline bench campaign`"
     )
+
+
+def test_scheduling_options_are_refused_where_they_mean_nothing(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from conftest import assert_clean_error, run_cli
+
+    out = str(tmp_path / "run")
+
+    assert_clean_error(
+        run_cli("bench", "lasa", "--priority", "80"), "--seconds and --priority are options of `pipeline bench soak`"
+    )
+    assert_clean_error(run_cli("simulate", "-o", out, "--priority", "80"), "--priority need --transport")
+    assert_clean_error(
+        run_cli("simulate", "-o", out, "--transport", "zenoh", "--priority", "80"), "--priority needs --realtime"
+    )

@@ -31,7 +31,7 @@ import numpy as np
 
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.errors import ConfigError, DataError
-from pipeline.runtime.pacing import wait_until
+from pipeline.runtime.pacing import reset_scheduling, set_scheduling, wait_until
 from pipeline.runtime.transport import free_port, open_transport
 from pipeline.sil.remote import RemoteController
 from pipeline.sim.context import TrialContext, prepare
@@ -64,7 +64,13 @@ def _node_process(
     # A SIL plant tracks a box from its launch on (as the in-process host does): an obstacle not
     # seen yet is not a silent tracker. Lockstep runs slower than the wall clock, so there the
     # watchdogs (wall clock) must not fire. After the last trial no joint state comes: stop soon.
-    record, live = transport.pop("_record"), transport.pop("_live")
+    record, live, priority = (
+        transport.pop("_record"),
+        transport.pop("_live"),
+        transport.pop("_priority", None),
+    )
+    if priority is not None:
+        set_scheduling(priority)  # before the transport's threads start: they inherit it
     if transport.pop("_lockstep"):
         cfg = NodeConfig(
             state_timeout=10.0,
@@ -113,6 +119,7 @@ def _node(
     summary: dict[str, Any],
     record: str | None = None,
     live: int | None = None,
+    priority: int | None = None,
 ) -> Iterator[str]:
     """A node process for the context's block; its summary lands in ``summary`` at the end."""
     spawn = mp.get_context("spawn")
@@ -122,7 +129,7 @@ def _node(
         args=(
             ctx,
             int(mode),
-            {**node_opts, "_lockstep": lockstep, "_record": record, "_live": live},
+            {**node_opts, "_lockstep": lockstep, "_record": record, "_live": live, "_priority": priority},
             ready,
             stop,
             result,
@@ -196,6 +203,7 @@ class SilRunner:
         notify: Callable[[str], None] | None = None,
         record: str | None = None,
         live: int | None = None,
+        priority: int | None = None,
     ) -> None:
         if ctx.config.sensing.oracle:
             raise ConfigError(
@@ -206,6 +214,7 @@ class SilRunner:
         self.ctx, self.mode, self.transport, self.lockstep = ctx, AvoidanceMode(mode), transport, lockstep
         self.notify = notify
         self.record, self.live = record, live
+        self.priority = priority  # SCHED_FIFO of the node process, the plant one below it (real time)
         self.node_opts, self.plant_opts = _endpoints(transport, domain)
         self.node_summary: dict[str, Any] = {}
 
@@ -214,10 +223,19 @@ class SilRunner:
             return
         ctx = self.ctx
         with _node(
-            ctx, self.mode, self.node_opts, self.lockstep, self.node_summary, self.record, self.live
+            ctx,
+            self.mode,
+            self.node_opts,
+            self.lockstep,
+            self.node_summary,
+            self.record,
+            self.live,
+            self.priority,
         ) as line:
             if self.notify is not None:
                 self.notify(line)
+            if self.priority is not None:
+                set_scheduling(max(self.priority - 1, 1))
             tr = open_transport(**self.plant_opts)
             try:
                 joints = tuple(prepare(ctx).scene.joint_names)
@@ -229,6 +247,8 @@ class SilRunner:
                     remote.close()
             finally:
                 tr.close()
+                if self.priority is not None:
+                    reset_scheduling()
 
 
 def _one(
@@ -270,11 +290,12 @@ class SilRunners:
         notify: Callable[[str], None] | None = None,
         record: str | None = None,
         several: bool = False,
+        priority: int | None = None,
     ) -> None:
         if transport not in TRANSPORTS:
             raise ConfigError(f"unknown transport {transport!r}; valid: {', '.join(TRANSPORTS)}")
         self.transport, self.lockstep, self.notify = transport, lockstep, notify
-        self.record, self.several = record, several
+        self.record, self.several, self.priority = record, several, priority
 
     def describe(self) -> str:
         return f"{self.transport} ({'lockstep' if self.lockstep else 'real time'})"
@@ -285,5 +306,11 @@ class SilRunners:
             p = Path(record)
             record = str(p.with_name(f"{p.stem}-{AvoidanceMode(mode).label}{p.suffix}"))
         return SilRunner(
-            ctx, mode, transport=self.transport, lockstep=self.lockstep, notify=self.notify, record=record
+            ctx,
+            mode,
+            transport=self.transport,
+            lockstep=self.lockstep,
+            notify=self.notify,
+            record=record,
+            priority=self.priority,
         )
