@@ -32,9 +32,11 @@ def test_scheduling_options_are_refused_where_they_mean_nothing(tmp_path) -> Non
     out = str(tmp_path / "run")
 
     assert_clean_error(
-        run_cli("bench", "lasa", "--priority", "80"), "--seconds and --priority are options of `pipeline bench soak`"
+        run_cli("bench", "lasa", "--priority", "80"),
+        "--seconds and --priority are options of `pipeline bench soak`",
     )
     assert_clean_error(run_cli("simulate", "-o", out, "--priority", "80"), "--priority need --transport")
     assert_clean_error(
-        run_cli("simulate", "-o", out, "--transport", "zenoh", "--priority", "80"), "--priority needs --realtime"
+        run_cli("simulate", "-o", out, "--transport", "zenoh", "--priority", "80"),
+        "--priority needs --realtime",
     )

@@ -643,3 +643,34 @@ def _raw_pose(stamp, p, xyzw) -> bytes:
         ),
     )
     return bytes(STOCK.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
+
+
+def test_a_stale_joint_state_is_dropped_not_answered(rig):
+    """A joint state whose source timestamp is older than ``max_state_age`` when its callback runs
+    (a node that fell behind) is dropped as ``stale``; one without a source timestamp, or fresh,
+    is answered; ``max_state_age = 0`` answers everything."""
+    from pipeline.runtime.transport import Received
+
+    rig.run(5)
+    n = len(rig.commands)
+
+    def deliver(node, stamp: float, age: float | None) -> None:
+        payload = m.encode_joint_state(JointState(stamp, rig.q.copy(), np.zeros(7)), NAMES)
+        src = None if age is None else time.time_ns() - int(age * 1e9)
+        node._on_state(Received(payload, time.monotonic(), m.JOINT_STATE, m.type_hash(m.JOINT_STATE), src, 1))
+
+    t = rig.t
+    deliver(rig.node, t + DT, 0.5)  # half a second in a queue
+    assert len(rig.commands) == n and rig.node.drops["stale"] == 1
+    deliver(rig.node, t + 2 * DT, 0.001)
+    deliver(rig.node, t + 3 * DT, None)
+    assert len(rig.commands) == n + 2
+    assert [c.stamp for c in rig.commands[-2:]] == [t + 2 * DT, t + 3 * DT]
+    off = Node(
+        ConstantVelocity(np.zeros(7)), MemoryTransport(domain=9876), LIMITS, NodeConfig(max_state_age=0.0)
+    )
+    try:
+        deliver(off, 1.0, 5.0)
+        assert off.counts["commands"] == 1 and off.drops["stale"] == 0
+    finally:
+        off.close()

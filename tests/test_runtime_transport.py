@@ -506,9 +506,9 @@ def test_dds_node_answers_a_hand_declared_driver_process():
             f"dds node round trip over processes: p50 {np.median(rtt) * 1e6:.0f} us, p99 {np.percentile(rtt, 99) * 1e6:.0f} us"
         )
         assert np.median(rtt) < 0.02
-        assert node.counts["states"] == 201 and set(node.drops) <= {
-            "out_of_order"
-        }  # discovery repeats stamp 50.001
+        # discovery repeats stamp 50.001: a repeat comes out of order, or stale when a reader that
+        # matched late got it from the writer's history
+        assert node.counts["states"] == 201 and set(node.drops) <= {"out_of_order", "stale"}
     finally:
         node.close()
         transport.close()

@@ -24,7 +24,10 @@ Watchdogs (``NodeConfig``):
   contains can raise out of a callback. Joint-state stamps that go back or jump ahead by more
   than ``max_stamp_jump`` are dropped until ``clock_resync`` of them agree (a clock reset is then
   followed, one corrupt stamp never); tracker frames stamped more than ``clock_tolerance`` ahead
-  of the newest joint state are dropped (``future_stamp``) and count as no frame.
+  of the newest joint state are dropped (``future_stamp``) and count as no frame. A joint state
+  whose source timestamp (rmw_zenoh's attachment, DDS sample info) is more than
+  ``max_state_age`` behind this host's wall clock when its callback runs is dropped (``stale``):
+  a node that fell behind skips the backlog instead of answering states long gone.
 - **limits**: every outgoing command is checked against the joint position range, velocity and
   acceleration limits and the position step a velocity limit allows (:func:`enforce_limits`);
   violations are clamped and counted per kind.
@@ -108,6 +111,13 @@ class NodeConfig:
     )
     clock_tolerance: float = bounded(
         0.1, ge=0, le=60, unit="s", note="(frames stamped further ahead are refused)"
+    )
+    max_state_age: float = bounded(
+        0.05,
+        ge=0,
+        le=60,
+        unit="s",
+        note="(older joint states, by their source timestamp, are dropped; 0 = off)",
     )
     hold_on_state_timeout: bool = True
     #: an obstacle never seen counts as silent since the first joint state (true: the tracker must
@@ -451,6 +461,9 @@ class Node:
                 return
             if not self._typed(rx, messages.JOINT_STATE, topic):
                 return
+            if self._stale(rx):
+                self._drop(topic, "stale")
+                return
             try:
                 state = messages.decode_joint_state(rx.payload, self.joints)
             except MessageError as e:
@@ -461,6 +474,16 @@ class Node:
                 self._drop(topic, reason)
                 return
             self._tick(state, rx.arrival)
+
+    def _stale(self, rx: Received) -> bool:
+        """Whether a joint state waited longer than ``max_state_age`` between its publisher and this
+        callback (its source timestamp against this host's wall clock; hosts need synchronised
+        clocks, e.g. chrony or PTP, else set ``max_state_age = 0``). A node that fell behind (a
+        starved CPU) skips the queued backlog instead of answering states the robot left long ago."""
+        age_max = self.config.max_state_age
+        if age_max <= 0.0 or rx.source_timestamp is None:
+            return False
+        return time.time() - rx.source_timestamp * 1e-9 > age_max
 
     def _gate(self, stamp: float) -> str | None:
         """Why a joint state of ``stamp`` is refused (None: accepted).
