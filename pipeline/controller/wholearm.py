@@ -80,6 +80,7 @@ from pipeline.controller.qp import _iws_size as _qp_iws_size
 from pipeline.controller.qp import _ws_size as _qp_ws_size
 from pipeline.errors import DataError
 from pipeline.geometry.shapes import (
+    SUPERQUADRIC,
     axis_coordinate,
     minkowski_factor,
     minkowski_factor3,
@@ -90,6 +91,9 @@ from pipeline.packed import PackedLayout
 from pipeline.so3 import quat_to_matrix
 
 __all__ = [
+    "MOTION_LINEAR",
+    "MOTION_NONE",
+    "PRED_MAX",
     "WI_LEN",
     "ArmSpheres",
     "WholeArmParams",
@@ -101,6 +105,7 @@ __all__ = [
     "sphere_centres",
     "wholearm_qdot",
     "wholearm_workspace",
+    "with_motion",
 ]
 
 # ----------------------------------------------------------------------------- packed params
@@ -120,6 +125,14 @@ PARAMS = PackedLayout(
         ("row_eps", 1),
         ("relax", 1),
         ("n", 1),  # number of joints n
+        ("pred_speed", 1),  # predictive rows for a row with a motion model while its speed >= this [m/s]
+        ("pred_horizon", 1),  # [s] how far ahead its path is predicted
+        ("pred_samples", 1),  # samples of the path over the horizon (<= PRED_MAX)
+        ("pred_lead", 1),  # [s] the escape is to be done this long before the closest approach
+        ("pred_gain", 1),  # k: the escape's rate k / (time left)
+        ("pred_reach", 1),  # fraction of the link's attainable normal speed a predictive row may ask
+        ("gravity", 1),  # [m/s²] along −z, of a ballistic row in flight
+        ("flight_margin", 1),  # [m] a ballistic row is in flight while its centre is this far above ground
     ]
 )
 W_ALPHA, W_GON, W_GB = PARAMS.offset("alpha"), PARAMS.offset("gamma_on"), PARAMS.offset("gamma_barrier")
@@ -127,7 +140,26 @@ W_POST, W_DAMP, W_TAU = PARAMS.offset("posture_weight"), PARAMS.offset("damping"
 W_QMARG, W_VMARG = PARAMS.offset("limit_margin"), PARAMS.offset("speed_margin")
 W_MINK, W_ROWEPS, W_RELAX = PARAMS.offset("minkowski"), PARAMS.offset("row_eps"), PARAMS.offset("relax")
 W_N = PARAMS.offset("n")
-W_ARR = PARAMS.width  # qdot_max (n) | q_min (n) | q_max (n)
+W_PSPEED, W_PHOR, W_PNS = (
+    PARAMS.offset("pred_speed"),
+    PARAMS.offset("pred_horizon"),
+    PARAMS.offset("pred_samples"),
+)
+W_PLEAD, W_PGAIN, W_PREACH = (
+    PARAMS.offset("pred_lead"),
+    PARAMS.offset("pred_gain"),
+    PARAMS.offset("pred_reach"),
+)
+W_GRAV, W_FMARG = PARAMS.offset("gravity"), PARAMS.offset("flight_margin")
+W_ARR = PARAMS.width  # qdot_max (n) | q_min (n) | q_max (n) | motion (K_m, optional)
+
+#: the most path samples of a predictive row (``predict_samples`` is at most this)
+PRED_MAX = 128
+#: motion models of an obstacle row (``WholeArmParams.motion``): no prediction (a static obstacle,
+#: or one left to the reactive barrier), constant velocity; any finite value is a ballistic object
+#: whose centre rests at that height [m] (gravity while it flies)
+MOTION_NONE = math.nan
+MOTION_LINEAR = -math.inf
 
 #: the info output (WI_LEN,) of :func:`wholearm_qdot`
 INFO = PackedLayout(
@@ -173,6 +205,17 @@ class WholeArmParams:
     m (1.0); ``minkowski`` True: the p = 2 inflation factor c of the module docstring, False: c = 1;
     ``row_eps`` [m/s per rad/s] (1e-6); ``relax`` weight of the slack (1e6); per joint
     ``qdot_max`` [rad/s], ``q_min``, ``q_max`` [rad].
+
+    Predictive rows (module docstring, "Fast objects"): ``motion`` one value per obstacle row
+    (rows beyond it: none): :data:`MOTION_NONE` (NaN, the reactive barrier only),
+    :data:`MOTION_LINEAR` (−inf, constant velocity) or the resting height [m] of a ballistic
+    object's centre; a row with a motion model whose speed is at least ``predict_speed`` [m/s] (2)
+    gets predictive rows instead of reactive ones: its path over ``predict_horizon`` [s] (1.0) in
+    ``predict_samples`` samples (64, at most :data:`PRED_MAX`), gravity ``gravity`` [m/s²] (9.81)
+    while a ballistic centre is more than ``flight_margin`` [m] (0.02) above its resting height;
+    the escape is to be done ``predict_lead`` [s] (0.05) before the closest approach at the rate
+    ``predict_gain`` / (time left) (2) [1/s], never more than ``predict_reach`` (0.9) of the
+    normal speed the joints' bounds allow.
     """
 
     qdot_max: tuple[float, ...]
@@ -189,10 +232,19 @@ class WholeArmParams:
     minkowski: bool = True
     row_eps: float = 1e-6
     relax: float = 1e6
+    motion: tuple[float, ...] = ()
+    predict_speed: float = 2.0
+    predict_horizon: float = 1.0
+    predict_samples: int = 64
+    predict_lead: float = 0.05
+    predict_gain: float = 2.0
+    predict_reach: float = 0.9
+    gravity: float = 9.81
+    flight_margin: float = 0.02
 
 
 def pack_wholearm(p: WholeArmParams) -> np.ndarray:
-    """The packed parameter vector of :func:`wholearm_qdot` (W_ARR + 3 n,)."""
+    """The packed parameter vector of :func:`wholearm_qdot` (W_ARR + 3 n + len(motion),)."""
     n = len(p.qdot_max)
     if n < 1 or len(p.q_min) != n or len(p.q_max) != n:
         raise DataError("whole-arm params: qdot_max, q_min and q_max need one value per joint")
@@ -202,7 +254,24 @@ def pack_wholearm(p: WholeArmParams) -> np.ndarray:
         raise DataError(
             "whole-arm params: alpha, limit_tau, posture_weight + damping must be > 0, gamma_barrier >= 1"
         )
-    P = np.zeros(W_ARR + 3 * n)
+    if not (
+        p.predict_speed >= 0
+        and p.predict_horizon > 0
+        and 2 <= p.predict_samples <= PRED_MAX
+        and p.predict_lead >= 0
+        and p.predict_gain > 0
+        and 0 < p.predict_reach <= 1
+        and p.gravity >= 0
+        and p.flight_margin >= 0
+    ):
+        raise DataError(
+            "whole-arm params: predict_speed >= 0, predict_horizon > 0, "
+            f"2 <= predict_samples <= {PRED_MAX}, predict_lead >= 0, predict_gain > 0, "
+            "0 < predict_reach <= 1, gravity >= 0, flight_margin >= 0"
+        )
+    if any(math.isinf(v) and v > 0 for v in p.motion):
+        raise DataError("whole-arm params: a motion model is NaN, -inf or a finite resting height")
+    P = np.zeros(W_ARR + 3 * n + len(p.motion))
     P[W_ALPHA] = p.alpha
     P[W_GON] = p.gamma_on
     P[W_GB] = p.gamma_barrier
@@ -218,7 +287,25 @@ def pack_wholearm(p: WholeArmParams) -> np.ndarray:
     P[W_ARR : W_ARR + n] = p.qdot_max
     P[W_ARR + n : W_ARR + 2 * n] = p.q_min
     P[W_ARR + 2 * n : W_ARR + 3 * n] = p.q_max
+    P[W_PSPEED] = p.predict_speed
+    P[W_PHOR] = p.predict_horizon
+    P[W_PNS] = p.predict_samples
+    P[W_PLEAD] = p.predict_lead
+    P[W_PGAIN] = p.predict_gain
+    P[W_PREACH] = p.predict_reach
+    P[W_GRAV] = p.gravity
+    P[W_FMARG] = p.flight_margin
+    P[W_ARR + 3 * n :] = p.motion
     return P
+
+
+def with_motion(P: np.ndarray, motion: tuple[float, ...] | list[float]) -> np.ndarray:
+    """A copy of the packed params ``P`` (:func:`pack_wholearm`) with the obstacle rows' motion
+    models replaced by ``motion`` (one value per row, :class:`WholeArmParams`)."""
+    n = int(P[W_N])
+    if any(math.isinf(v) and v > 0 for v in motion):
+        raise DataError("whole-arm params: a motion model is NaN, -inf or a finite resting height")
+    return np.concatenate([P[: W_ARR + 3 * n], np.asarray(motion, dtype=float)])
 
 
 # ----------------------------------------------------------------------------- sphere covering
@@ -472,6 +559,68 @@ def _gamma_inflated(
     return g
 
 
+@njit(cache=True)
+def _gamma_about(
+    row: np.ndarray, X: np.ndarray, s: int, infl: float, o0: float, o1: float, o2: float, grad: np.ndarray
+) -> float:  # pragma: no cover - compiled
+    """Γ of the obstacle ``row``'s envelope (scaled lengths scale + infl) at X[s] with the envelope's
+    reference point moved to (o0, o1, o2) [m] (its orientation kept); its world gradient into grad."""
+    r0 = X[s, 0] - o0
+    r1 = X[s, 1] - o1
+    r2 = X[s, 2] - o2
+    g = 0.0
+    gl0 = 0.0
+    gl1 = 0.0
+    gl2 = 0.0
+    kind = row[_R_KIND]
+    hl = row[_R_HL]
+    for j in range(3):
+        xt = row[_R_R + j] * r0 + row[_R_R + 3 + j] * r1 + row[_R_R + 6 + j] * r2  # (Rᵀ r)_j
+        gu, gj = shape_term(
+            kind, j == 2, xt, row[_R_SCALE + j] + infl, row[_R_UMAX + j], int(row[_R_P + j]), hl
+        )
+        g += gu
+        if j == 0:
+            gl0 = gj
+        elif j == 1:
+            gl1 = gj
+        else:
+            gl2 = gj
+    for i in range(3):
+        grad[i] = row[_R_R + 3 * i] * gl0 + row[_R_R + 3 * i + 1] * gl1 + row[_R_R + 3 * i + 2] * gl2
+    return g
+
+
+@njit(cache=True)
+def predict_path(
+    row: np.ndarray, motion: float, P: np.ndarray, path: np.ndarray
+) -> tuple[int, float, float]:  # pragma: no cover - compiled
+    """The predicted path of an obstacle row's reference point: ``path[i] = c + v t_i + a t_i² / 2``
+    at ``t_i = i h``, ``h = horizon / (samples − 1)``, with ``a = (0, 0, −g)`` for a ballistic row
+    (``motion`` finite: its resting height) whose centre is more than the flight margin above it
+    (else 0: constant velocity); a ballistic path ends before the first sample below its resting
+    height (it lands). Returns (valid samples, h [s], a_z [m/s²])."""
+    ns = int(P[W_PNS])
+    h = P[W_PHOR] / (ns - 1)
+    c0, c1, c2 = row[_R_C], row[_R_C + 1], row[_R_C + 2]
+    v0, v1, v2 = row[_R_V], row[_R_V + 1], row[_R_V + 2]
+    az = 0.0
+    ballistic = math.isfinite(motion)
+    if ballistic and c2 > motion + P[W_FMARG]:
+        az = -P[W_GRAV]
+    nv = 0
+    for i in range(ns):
+        t = i * h
+        z = c2 + v2 * t + 0.5 * az * t * t
+        if ballistic and i > 0 and z < motion:
+            break
+        path[i, 0] = c0 + v0 * t
+        path[i, 1] = c1 + v1 * t
+        path[i, 2] = z
+        nv += 1
+    return nv, h, az
+
+
 def wholearm_workspace(
     spheres: ArmSpheres | np.ndarray, n_obstacles: int, n_joints: int = 7
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -502,8 +651,11 @@ def last_qp(
 @njit(cache=True)
 def _ws_len(S: int, K: int, L: int, n: int) -> int:
     m = K * L
-    # centres (3S) | H (n²) | g, lb, ub (3n) | C (m n) | d (m) | lam (2n + m) | Jp (3n) | grad, v (6) | qinfo | qp ws
-    return 3 * S + n * n + 3 * n + m * n + m + 2 * n + m + 3 * n + 6 + INFO_LEN + _qp_ws_size(n, m)
+    # centres (3S) | H (n²) | g, lb, ub (3n) | C (m n) | d (m) | lam (2n + m) | Jp (3n) | grad, v (6)
+    # | path (3 PRED_MAX) | per-link scratch (L (13 + 3n)) | escape directions (3K, kept between ticks)
+    # | qinfo | qp ws
+    head = 3 * S + n * n + 3 * n + m * n + m + 2 * n + m + 3 * n + 6
+    return head + 3 * PRED_MAX + L * (_PJ + 3 * n) + 3 * K + INFO_LEN + _qp_ws_size(n, m)
 
 
 @njit(cache=True, inline="always")
@@ -556,6 +708,284 @@ def _velocity_bounds(
         ub[i] = hi
 
 
+#: candidate escape directions of a fast obstacle (evenly spaced in the plane across its path)
+ESCAPE_DIRS = 16
+#: the last tick's escape direction is kept unless a candidate's escape time is this much shorter
+ESCAPE_HYSTERESIS = 0.25
+# per-link scratch of the predictive rows: valid, sphere, t̂, Γ̂, centre ĉ (3), path velocity (3),
+# ∇Γ̂ (3), J_p (3 n)
+_PV, _PS, _PT, _PG, _PO, _PU, _PN, _PJ = 0, 1, 2, 3, 4, 7, 10, 13
+
+
+@njit(cache=True, inline="always")
+def _ellipsoid(row: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """The row's envelope is an ellipsoid (a superquadric with every power 2; its exit distance
+    along a line is a quadratic's root)."""
+    return row[_R_KIND] == SUPERQUADRIC and row[_R_P] == 2.0 and row[_R_P + 1] == 2.0 and row[_R_P + 2] == 2.0
+
+
+@njit(cache=True)
+def exit_distance(
+    row: np.ndarray, infl: float, w0: float, w1: float, w2: float, e0: float, e1: float, e2: float, gb: float
+) -> float:  # pragma: no cover - compiled
+    """How far [m] a point at ``w`` from an ellipsoid row's reference point must move along the
+    unit ``e`` to reach the level Γ_b of the envelope inflated by ``infl`` (the larger root of
+    ``Γ(w + δ e) = Γ_b``, a quadratic ``A δ² + 2 B δ + C = Γ_b``); −inf when the line along ``e``
+    never meets that level set (nothing to leave)."""
+    A = 0.0
+    B = 0.0
+    C = 0.0
+    for j in range(3):
+        sc = row[_R_SCALE + j] + infl
+        wa = (row[_R_R + j] * w0 + row[_R_R + 3 + j] * w1 + row[_R_R + 6 + j] * w2) / sc
+        ea = (row[_R_R + j] * e0 + row[_R_R + 3 + j] * e1 + row[_R_R + 6 + j] * e2) / sc
+        A += ea * ea
+        B += wa * ea
+        C += wa * wa
+    disc = B * B - A * (C - gb)
+    if not (A > 0.0) or disc < 0.0:
+        return -np.inf
+    return (-B + math.sqrt(disc)) / A
+
+
+@njit(cache=True)
+def _escape_time(
+    e0: float,
+    e1: float,
+    e2: float,
+    pws: np.ndarray,
+    X: np.ndarray,
+    spheres: np.ndarray,
+    row: np.ndarray,
+    c: float,
+    n: int,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    gb: float,
+) -> float:  # pragma: no cover - compiled
+    """The time [s] the slowest link inside the predicted envelope needs to leave it along ``e``
+    at the largest speed the joints' bounds give its point along ``e``."""  # fmt: skip
+    worst = 0.0
+    for li in range(pws.shape[0]):
+        if pws[li, _PV] == 0.0 or not (pws[li, _PG] < gb):
+            continue
+        sb = int(pws[li, _PS])
+        d = exit_distance(
+            row, c * spheres[sb, S_R], X[sb, 0] - pws[li, _PO], X[sb, 1] - pws[li, _PO + 1],
+            X[sb, 2] - pws[li, _PO + 2], e0, e1, e2, gb,
+        )  # fmt: skip
+        if not (d > 0.0):
+            continue
+        vmax = 0.0
+        for j in range(n):
+            cj = e0 * pws[li, _PJ + j] + e1 * pws[li, _PJ + n + j] + e2 * pws[li, _PJ + 2 * n + j]
+            vmax += max(cj * lb[j], cj * ub[j])
+        if not (vmax > 1e-9):
+            return np.inf
+        t = d / vmax
+        if t > worst:
+            worst = t
+    return worst
+
+
+@njit(cache=True)
+def _predictive_rows(
+    X: np.ndarray,
+    spheres: np.ndarray,
+    links: np.ndarray,
+    row: np.ndarray,
+    mot: float,
+    k: int,
+    xanchor: np.ndarray,
+    xaxis: np.ndarray,
+    jnt: np.ndarray,
+    P: np.ndarray,
+    link_gamma: np.ndarray,
+    grad: np.ndarray,
+    Jp: np.ndarray,
+    Cm: np.ndarray,
+    dv: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    path: np.ndarray,
+    pws: np.ndarray,
+    esc: np.ndarray,
+    m: int,
+    c: float,
+) -> tuple[int, int, float, float]:  # pragma: no cover - compiled
+    """The predictive rows of the fast obstacle ``row`` (index k, motion model ``mot``) from row
+    ``m`` on (module docstring, "Fast objects"); ``esc`` (3,) its escape direction, kept between
+    ticks (zero: none). Returns (rows m, rows skipped, min Γ_r now over the links, its link)."""
+    n = jnt.shape[0]
+    L = links.shape[0]
+    gon = P[W_GON]
+    gb = P[W_GB]
+    plead = P[W_PLEAD]
+    pgain = P[W_PGAIN]
+    preach = P[W_PREACH]
+    tmin = 1.0 / P[W_ALPHA]
+    sgb = math.sqrt(gb)
+    nv, h, az = predict_path(row, mot, P, path)
+    landed = nv < int(P[W_PNS])
+    R00, R01, R02 = row[_R_R], row[_R_R + 1], row[_R_R + 2]
+    R10, R11, R12 = row[_R_R + 3], row[_R_R + 4], row[_R_R + 5]
+    R20, R21, R22 = row[_R_R + 6], row[_R_R + 7], row[_R_R + 8]
+    s0, s1, s2 = row[_R_SCALE], row[_R_SCALE + 1], row[_R_SCALE + 2]
+    v0, v1, v2 = row[_R_V], row[_R_V + 1], row[_R_V + 2]
+    skipped = 0
+    gmin = np.inf
+    gmin_l = -1.0
+    n_in = 0
+    lstar = -1
+    gstar = np.inf
+    rad = -1.0
+    i0 = i1 = i2 = 0.0
+    # ---- per link: the sphere with the smallest Γ_r over the predicted path, and where on it
+    for li in range(L):
+        pws[li, _PV] = 0.0
+        best = np.inf
+        now = np.inf
+        sb = -1
+        ib = -1
+        for si in range(links[li, 0], links[li, 1]):
+            if spheres[si, S_R] != rad:
+                rad = spheres[si, S_R]
+                i0 = 1.0 / (s0 + c * rad)
+                i1 = 1.0 / (s1 + c * rad)
+                i2 = 1.0 / (s2 + c * rad)
+            for it in range(nv):
+                r0 = X[si, 0] - path[it, 0]
+                r1 = X[si, 1] - path[it, 1]
+                r2 = X[si, 2] - path[it, 2]
+                u0 = (R00 * r0 + R10 * r1 + R20 * r2) * i0
+                u1 = (R01 * r0 + R11 * r1 + R21 * r2) * i1
+                u2 = (R02 * r0 + R12 * r1 + R22 * r2) * i2
+                gs = u0 * u0 + u1 * u1 + u2 * u2
+                if it == 0 and gs < now:
+                    now = gs
+                if gs < best:
+                    best = gs
+                    sb = si
+                    ib = it
+        link_gamma[k, li] = now
+        if now < gmin:
+            gmin = now
+            gmin_l = li
+        # no row: nothing near, or the closest approach lies beyond the horizon
+        if sb < 0 or not (best < gon) or (ib == nv - 1 and not landed and nv > 1):
+            continue
+        infl = c * spheres[sb, S_R]
+        tb = ib * h
+        if 0 < ib < nv - 1:  # the vertex of the parabola through the three samples around the least
+            gm = _gamma_about(row, X, sb, infl, path[ib - 1, 0], path[ib - 1, 1], path[ib - 1, 2], grad)
+            gp = _gamma_about(row, X, sb, infl, path[ib + 1, 0], path[ib + 1, 1], path[ib + 1, 2], grad)
+            den = gm - 2.0 * best + gp
+            if den > 0.0:
+                tb += h * min(max(0.5 * (gm - gp) / den, -1.0), 1.0)
+        o0 = row[_R_C] + v0 * tb
+        o1 = row[_R_C + 1] + v1 * tb
+        o2 = row[_R_C + 2] + v2 * tb + 0.5 * az * tb * tb
+        gam = _gamma_about(row, X, sb, infl, o0, o1, o2, grad)
+        point_jacobian(xanchor, xaxis, jnt, int(spheres[sb, S_LINK]) + 1, X[sb], Jp)
+        pws[li, _PV] = 1.0
+        pws[li, _PS] = sb
+        pws[li, _PT] = tb
+        pws[li, _PG] = gam
+        pws[li, _PO], pws[li, _PO + 1], pws[li, _PO + 2] = o0, o1, o2
+        pws[li, _PU], pws[li, _PU + 1], pws[li, _PU + 2] = v0, v1, v2 + az * tb
+        for i in range(3):
+            pws[li, _PN + i] = grad[i]
+            for j in range(n):
+                pws[li, _PJ + i * n + j] = Jp[i, j]
+        if gam < gb:
+            n_in += 1
+            if gam < gstar:
+                gstar = gam
+                lstar = li
+    # ---- one escape direction across the path for every link inside: the soonest one
+    if n_in == 0:
+        esc[0] = 0.0
+        esc[1] = 0.0
+        esc[2] = 0.0
+    else:
+        ux, uy, uz = pws[lstar, _PU], pws[lstar, _PU + 1], pws[lstar, _PU + 2]
+        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        ux, uy, uz = ux / un, uy / un, uz / un
+        # a ⊥ u from the world axis least along u, b = u × a
+        if abs(ux) <= abs(uy) and abs(ux) <= abs(uz):
+            a0, a1, a2 = 0.0, uz, -uy
+        elif abs(uy) <= abs(uz):
+            a0, a1, a2 = -uz, 0.0, ux
+        else:
+            a0, a1, a2 = uy, -ux, 0.0
+        an = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        a0, a1, a2 = a0 / an, a1 / an, a2 / an
+        b0, b1, b2 = uy * a2 - uz * a1, uz * a0 - ux * a2, ux * a1 - uy * a0
+        tbest = np.inf
+        e0 = e1 = e2 = 0.0
+        for j in range(ESCAPE_DIRS):
+            th = 2.0 * math.pi * j / ESCAPE_DIRS
+            ct, st = math.cos(th), math.sin(th)
+            f0, f1, f2 = ct * a0 + st * b0, ct * a1 + st * b1, ct * a2 + st * b2
+            tj = _escape_time(f0, f1, f2, pws, X, spheres, row, c, n, lb, ub, gb)
+            if tj < tbest:
+                tbest = tj
+                e0, e1, e2 = f0, f1, f2
+        # the last tick's direction (made ⊥ u again) stays unless a candidate is clearly sooner
+        du = esc[0] * ux + esc[1] * uy + esc[2] * uz
+        p0, p1, p2 = esc[0] - du * ux, esc[1] - du * uy, esc[2] - du * uz
+        pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        if pn > 0.5:
+            p0, p1, p2 = p0 / pn, p1 / pn, p2 / pn
+            tp = _escape_time(p0, p1, p2, pws, X, spheres, row, c, n, lb, ub, gb)
+            if tp <= (1.0 + ESCAPE_HYSTERESIS) * tbest:
+                e0, e1, e2 = p0, p1, p2
+        esc[0], esc[1], esc[2] = e0, e1, e2
+    # ---- the rows: along the escape direction for a link inside, a predictive barrier for the others
+    for li in range(L):
+        if pws[li, _PV] == 0.0:
+            continue
+        sb = int(pws[li, _PS])
+        gam = pws[li, _PG]
+        infl = c * spheres[sb, S_R]
+        inside = gam < gb and n_in > 0
+        gn = math.sqrt(pws[li, _PN] ** 2 + pws[li, _PN + 1] ** 2 + pws[li, _PN + 2] ** 2)
+        if inside:
+            d0, d1, d2 = esc[0], esc[1], esc[2]
+        else:
+            if not (gn > 0.0):
+                skipped += 1
+                continue
+            d0, d1, d2 = pws[li, _PN] / gn, pws[li, _PN + 1] / gn, pws[li, _PN + 2] / gn
+        nrm = 0.0
+        vmax = 0.0  # the largest speed along the row's direction that the joints' bounds allow
+        for j in range(n):
+            sj = d0 * pws[li, _PJ + j] + d1 * pws[li, _PJ + n + j] + d2 * pws[li, _PJ + 2 * n + j]
+            Cm[m, j] = sj
+            nrm += sj * sj
+            vmax += max(sj * lb[j], sj * ub[j])
+        if math.sqrt(nrm) < P[W_ROWEPS]:
+            skipped += 1
+            continue
+        left = max(pws[li, _PT] - plead, tmin)
+        if inside:  # leave the predicted envelope along the escape direction in the time left
+            dist = exit_distance(
+                row, infl, X[sb, 0] - pws[li, _PO], X[sb, 1] - pws[li, _PO + 1], X[sb, 2] - pws[li, _PO + 2],
+                d0, d1, d2, gb,
+            )  # fmt: skip
+            need = pgain * max(dist, 0.0) / left
+        else:  # stay out of it: the signed distance to the level Γ_b, 2√Γ(√Γ − √Γ_b)/|∇Γ| (exact for a sphere)
+            sg = math.sqrt(gam)
+            dist = 2.0 * sg * (sg - sgb) / gn
+            depth = min(s0, min(s1, s2)) + infl
+            if dist < -depth:
+                dist = -depth
+            need = -pgain * dist / left
+        dv[m] = min(need, vmax - (1.0 - preach) * abs(vmax))
+        m += 1
+    return m, skipped, gmin, gmin_l
+
+
 @njit(cache=True, inline="always")
 def _barrier_rows(
     X: np.ndarray,
@@ -572,9 +1002,16 @@ def _barrier_rows(
     Jp: np.ndarray,
     Cm: np.ndarray,
     dv: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    path: np.ndarray,
+    pws: np.ndarray,
+    escape: np.ndarray,
 ) -> tuple[int, int, float, float, float]:  # pragma: no cover - compiled
     """All barrier rows: per obstacle and link the sphere with the smallest Γ_r (into link_gamma),
-    a row for it while Γ_r < Γ_on. Returns (rows m, rows skipped, min Γ_r, its link, its obstacle).
+    a row for it while Γ_r < Γ_on; for a fast obstacle with a motion model the predictive row of
+    the sphere with the smallest Γ_r over the obstacle's predicted path (module docstring). Returns
+    (rows m, rows skipped, min Γ_r, its link, its obstacle).
 
     One piece on purpose: helpers called per link or per row (inlined or not) made the tick ~25 %
     slower (measured; numba's reference counting of their array arguments in the hot loop)."""
@@ -589,6 +1026,9 @@ def _barrier_rows(
     gmin_l = -1.0
     gmin_k = -1.0
     L = links.shape[0]
+    moff = W_ARR + 3 * n
+    nmot = P.shape[0] - moff  # rows with a motion model entry
+    pspeed = P[W_PSPEED]
     for k in range(rows.shape[0]):
         row = rows[k]
         c = _row_factor(row, mink)
@@ -603,6 +1043,20 @@ def _barrier_rows(
         kind, hl = row[_R_KIND], row[_R_HL]
         rad = -1.0
         i0 = i1 = i2 = 0.0
+        if k < nmot:
+            mot = P[moff + k]
+            v2 = row[_R_V] * row[_R_V] + row[_R_V + 1] * row[_R_V + 1] + row[_R_V + 2] * row[_R_V + 2]
+            if mot == mot and v2 > 0.0 and v2 >= pspeed * pspeed and _ellipsoid(row):
+                m, sk, gk, gl = _predictive_rows(
+                    X, spheres, links, row, mot, k, xanchor, xaxis, jnt, P, link_gamma, grad, Jp, Cm, dv,
+                    lb, ub, path, pws, escape[k], m, c,
+                )  # fmt: skip
+                skipped += sk
+                if gk < gmin:
+                    gmin = gk
+                    gmin_l = gl
+                    gmin_k = k
+                continue
         for li in range(L):
             a, b = links[li, 0], links[li, 1]
             best = np.inf
@@ -738,7 +1192,7 @@ def wholearm_qdot(
         or qdot_post.shape[0] != n
         or J_ee.shape[1] != n
         or jnt.shape[0] != n
-        or P.shape[0] != W_ARR + 3 * n
+        or P.shape[0] < W_ARR + 3 * n
         or info.shape[0] < WI_LEN
     ):
         raise ValueError(
@@ -765,13 +1219,37 @@ def wholearm_qdot(
     grad = ws[o : o + 3]
     vo = ws[o + 3 : o + 6]
     o += 6
+    path = ws[o : o + 3 * PRED_MAX].reshape((PRED_MAX, 3))
+    o += 3 * PRED_MAX
+    pws = ws[o : o + L * (_PJ + 3 * n)].reshape((L, _PJ + 3 * n))
+    o += L * (_PJ + 3 * n)
+    escape = ws[o : o + 3 * K].reshape((K, 3))
+    o += 3 * K
     qinfo = ws[o : o + INFO_LEN]
     qws = ws[o + INFO_LEN :]
     _objective_terms(J_ee, xd, qdot_post, P, H, g)
     _velocity_bounds(q, P, lb, ub)
     sphere_centres(xpos, xmat, spheres, X)
     m, skipped, gmin, gmin_l, gmin_k = _barrier_rows(
-        X, spheres, links, rows, xanchor, xaxis, jnt, P, link_gamma, grad, vo, Jp, Cm, dv
+        X,
+        spheres,
+        links,
+        rows,
+        xanchor,
+        xaxis,
+        jnt,
+        P,
+        link_gamma,
+        grad,
+        vo,
+        Jp,
+        Cm,
+        dv,
+        lb,
+        ub,
+        path,
+        pws,
+        escape,
     )
     status = qp_solve(
         H, g, lb, ub, Cm[:m], dv[:m], qdot, lam[: 2 * n + m], qinfo, qws, iws, P[W_RELAX], 1e-11, 0

@@ -304,7 +304,13 @@ class ControlConfig:
     while Γ_r < this, ``limit_tau`` [s] / ``limit_margin`` [rad] of the position limits as velocity
     bounds, ``sphere_spacing`` capsule/cylinder sphere spacing in radii, ``minkowski`` the
     ellipsoid inflation factor; ``qp_limits``: joint speed and position limits as QP bounds (False:
-    the whole q̇ scaled afterwards, the ablation). ``posture``: ``auto`` the home posture chosen by
+    the whole q̇ scaled afterwards, the ablation). Fast objects (the module docstring of
+    :mod:`pipeline.controller.wholearm`, "Fast objects"): an object at least ``predict_speed``
+    [m/s] fast gets predictive link rows: its path (a ball's under gravity) over
+    ``predict_horizon`` [s] in ``predict_samples`` samples; each link escapes from the closest
+    approach ``predict_lead`` [s] before it at the rate ``predict_gain`` / (time left), asking at
+    most ``predict_reach`` of the normal speed its joints allow (``predict_speed`` = inf: off,
+    the reactive rows only). ``posture``: ``auto`` the home posture chosen by
     :func:`pipeline.sim.posture.choose_posture` from ``posture_seeds`` IK seeds (``[robot] q_seed``
     a hint), ``seed`` the IK solution nearest ``q_seed`` (the ablation)."""
 
@@ -324,6 +330,12 @@ class ControlConfig:
     sphere_spacing: float = bounded(0.5, gt=0)
     minkowski: bool = True
     qp_limits: bool = True
+    predict_speed: float = bounded(2.0, ge=0, unit="m/s")
+    predict_horizon: float = bounded(1.0, gt=0, le=5, unit="s")
+    predict_samples: int = bounded(64, ge=2, le=128)
+    predict_lead: float = bounded(0.05, ge=0, unit="s")
+    predict_gain: float = bounded(2.0, gt=0)
+    predict_reach: float = bounded(0.9, gt=0, le=1)
     posture: str = "auto"
     posture_seeds: int = bounded(32, ge=1)
 

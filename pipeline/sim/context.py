@@ -22,12 +22,15 @@ from pipeline.controller.params import ControlParams, ObstacleParams, pack_param
 from pipeline.controller.tick import ArmArrays, TickBuffers, advance_reference, arm_tick, boxes_tick
 from pipeline.controller.tracking import predict_motion, predict_state
 from pipeline.controller.wholearm import (
+    MOTION_LINEAR,
+    MOTION_NONE,
     WI_LEN,
     ArmSpheres,
     WholeArmParams,
     arm_spheres,
     pack_wholearm,
     wholearm_workspace,
+    with_motion,
 )
 from pipeline.errors import ConfigError, DataError
 from pipeline.geometry.shapes import KIND_CODES
@@ -363,6 +366,14 @@ def _build_scene(ctx: TrialContext, n_boxes: int = 1, ball: bool = False) -> Any
     )
 
 
+def _motion(n_boxes: int, n_static: int, ball: float | None = None) -> tuple[float, ...]:
+    """The motion models of the arm's obstacle rows (:class:`~pipeline.controller.wholearm.WholeArmParams`):
+    the objects at constant velocity (a thrown ball, the first object: ballistic, resting with its
+    centre at ``ball`` [m]), the static rows (the table) none."""
+    first = MOTION_LINEAR if ball is None else float(ball)
+    return (first,) + (MOTION_LINEAR,) * (n_boxes - 1) + (MOTION_NONE,) * n_static
+
+
 def _with_ball(prep: Prepared, ctx: TrialContext) -> Prepared:
     """``prep`` with the thrown ball as its object (:mod:`pipeline.sim.thrown`): the scene with the
     ball instead of the box (every robot id stays) and the ball's envelope in every mode's
@@ -386,6 +397,7 @@ def _with_ball(prep: Prepared, ctx: TrialContext) -> Prepared:
         params={m: pack_params(cp) for m, cp in controls.items()},
         rows=rows,
         arm_rows=arm_rows,
+        arm_params=with_motion(prep.arm_params, _motion(1, arm_rows.shape[0] - 1, float(r))),
         envelope=BoxEnvelope((r, r, r), (2.0, 2.0, 2.0), (0.0, 0.0, 0.0), reference="centre"),
         ball_radius=float(r),
     )
@@ -398,7 +410,13 @@ def _with_boxes(prep: Prepared, ctx: TrialContext, n_boxes: int) -> Prepared:
     rows = np.ascontiguousarray(np.vstack([prep.rows[:1]] * n_boxes + [prep.rows[1:]]))
     nt = prep.arm_rows.shape[0] - 1  # 1: the table row
     arm_rows = np.ascontiguousarray(np.vstack([prep.arm_rows[:1]] * n_boxes + [prep.arm_rows[1 : 1 + nt]]))
-    return dataclasses.replace(prep, scene=scene, rows=rows, arm_rows=arm_rows)
+    return dataclasses.replace(
+        prep,
+        scene=scene,
+        rows=rows,
+        arm_rows=arm_rows,
+        arm_params=with_motion(prep.arm_params, _motion(n_boxes, nt)),
+    )
 
 
 def prepare(
@@ -466,6 +484,12 @@ def prepare(
         limit_margin=cc.limit_margin,
         speed_margin=cc.speed_margin,
         minkowski=cc.minkowski,
+        predict_speed=cc.predict_speed,
+        predict_horizon=cc.predict_horizon,
+        predict_samples=cc.predict_samples,
+        predict_lead=cc.predict_lead,
+        predict_gain=cc.predict_gain,
+        predict_reach=cc.predict_reach,
     )
     controls = {
         AvoidanceMode.parse(m): _control_params(AvoidanceMode.parse(m), cfg, ctx.envelope, q_home)
@@ -490,7 +514,7 @@ def prepare(
         envelope=ctx.envelope,
         whole_arm=cc.whole_arm,
         spheres=spheres,
-        arm_params=pack_wholearm(wp),
+        arm_params=pack_wholearm(dataclasses.replace(wp, motion=_motion(1, arm_rows.shape[0] - 1))),
         arm_rows=np.ascontiguousarray(arm_rows),
         joint_ids=np.asarray(spheres.joints, dtype=np.int64),
         scale_after=not cc.qp_limits,
