@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pipeline.controller.wholearm import WI_SLACK
+from pipeline.controller.wholearm import W_ARR, WI_SLACK
 from pipeline.sim.campaign import TrialSpec, sample_trials
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.trial import Plant, prepare, simulate_trial, trial_controller
@@ -102,7 +102,7 @@ def test_builtin_robot_by_name(name):  # type: ignore[no-untyped-def]
     assert c.config.robot.speed_limits_deg == spec.speed_limits_deg
     p = prepare(c)
     # the controller's joint speed bounds are the arm's limits
-    np.testing.assert_allclose(p.arm_params[12:19], np.radians(spec.speed_limits_deg))
+    np.testing.assert_allclose(p.arm_params[W_ARR : W_ARR + 7], np.radians(spec.speed_limits_deg))
 
 
 def test_two_boxes_preset_runs_every_mode(ctx):  # type: ignore[no-untyped-def]
