@@ -53,6 +53,40 @@ stays finite near the centre, where ∇Γ → 0. Since ``dΓ_r/dt = ∇Γ_r·(�
 the O(dt²) error of a discrete tick. Rows that q̇ cannot change (``|n̂ᵀJ_p| < row_eps``, e.g. a
 sphere on the axis of joint 1) are left out and counted in ``info``.
 
+**Fast objects** (predictive rows; :class:`WholeArmParams` ``motion`` and ``predict_*``). The
+reactive row above can only hold Γ_r from falling faster than exponentially: for an object that
+comes at the link at several m/s it asks the link to run away *along the object's path* at nearly
+the object's speed, which no joint gives (and the rows of neighbouring links then conflict). An
+obstacle row with a motion model (a thrown ball: ballistic under gravity while its centre is more
+than ``flight_margin`` above its resting height, the path ending where it lands; a box: constant
+velocity) whose speed is at least ``predict_speed``, and whose envelope is an ellipsoid, gets
+predictive rows instead:
+
+* its reference point's path ``ĉ(t) = c + v t + a t²/2`` is sampled over ``predict_horizon``; per
+  link the sphere and time with the smallest ``Γ_r(p − ĉ(t))`` (the vertex of the parabola through
+  the three samples around the least; exact for a straight path, where Γ_r is quadratic in t):
+  the predicted closest approach ``Γ̂`` at ``t̂``, no row when nothing comes within Γ_on or the
+  closest approach lies beyond the horizon. With the path known, ``Γ̂`` changes only by the link's
+  own motion (envelope theorem: ``dΓ̂/dt = ∇Γ_r(p − ĉ(t̂))ᵀ J_p q̇``), so the object's speed does not
+  enter the row;
+* a link predicted *inside* (Γ̂ < Γ_b) must leave the envelope before ``t̂``: all such links of
+  one obstacle escape along one direction ``e`` across the path (the links of a connected arm that
+  the path crosses cannot leave to opposite sides), chosen among ``ESCAPE_DIRS`` directions in the
+  plane normal to the path's velocity at ``t̂`` as the one the slowest of them completes soonest
+  (its exit distance δ along e, the root of ``Γ̂(w + δ e) = Γ_b`` of :func:`exit_distance`, over
+  the largest speed the joints' bounds give its point along e, ``Σ_j max(c_j lb_j, c_j ub_j)``);
+  the last tick's e is kept unless a candidate is ``ESCAPE_HYSTERESIS`` sooner (kept in the
+  workspace, so that noise in a near-zero miss distance cannot flip the side). Its row:
+  ``eᵀ J_p q̇ ≥ k δ / τ``, τ = max(t̂ − ``predict_lead``, 1/α) the time left, k = ``predict_gain``
+  (k = 2: twice the least constant speed at first, falling to zero at the closest approach: room
+  for the servo's lag and the estimate's late corrections);
+* a link predicted outside keeps out: ``n̂ᵀ J_p q̇ ≥ −k d / τ`` with ``n̂ = ∇Γ̂/|∇Γ̂|`` (across the path)
+  and ``d = 2√Γ̂ (√Γ̂ − √Γ_b)/|∇Γ̂|`` (the signed distance to the level Γ_b, exact for a sphere);
+* every predictive row asks at most ``predict_reach`` of the speed the bounds allow along its
+  direction, so that no single row needs the slack.
+
+Below ``predict_speed`` (the paper's boxes, ≤ 1.5 m/s) the rows are the reactive ones, bit for bit.
+
 The QP over q̇ (n = 7) solved by :func:`pipeline.controller.qp.qp_solve`::
 
     minimise  ½ |J_ee q̇ − ẋ_d|² + ½ w |q̇ − q̇_post|² + ½ μ |q̇|²
@@ -789,7 +823,7 @@ def _escape_time(
 
 
 @njit(cache=True)
-def _predictive_rows(
+def _predict_links(
     X: np.ndarray,
     spheres: np.ndarray,
     links: np.ndarray,
@@ -803,28 +837,17 @@ def _predictive_rows(
     link_gamma: np.ndarray,
     grad: np.ndarray,
     Jp: np.ndarray,
-    Cm: np.ndarray,
-    dv: np.ndarray,
-    lb: np.ndarray,
-    ub: np.ndarray,
     path: np.ndarray,
     pws: np.ndarray,
-    esc: np.ndarray,
-    m: int,
     c: float,
 ) -> tuple[int, int, float, float]:  # pragma: no cover - compiled
-    """The predictive rows of the fast obstacle ``row`` (index k, motion model ``mot``) from row
-    ``m`` on (module docstring, "Fast objects"); ``esc`` (3,) its escape direction, kept between
-    ticks (zero: none). Returns (rows m, rows skipped, min Γ_r now over the links, its link)."""
+    """Per link of the fast obstacle ``row``: the sphere with the smallest Γ_r over the predicted
+    path and where on it, into ``pws`` (``_PV`` … ``_PJ``); link_gamma[k] the links' Γ_r now.
+    Returns (links predicted inside, the deepest of them, min Γ_r now, its link)."""  # fmt: skip
     n = jnt.shape[0]
     L = links.shape[0]
     gon = P[W_GON]
     gb = P[W_GB]
-    plead = P[W_PLEAD]
-    pgain = P[W_PGAIN]
-    preach = P[W_PREACH]
-    tmin = 1.0 / P[W_ALPHA]
-    sgb = math.sqrt(gb)
     nv, h, az = predict_path(row, mot, P, path)
     landed = nv < int(P[W_PNS])
     R00, R01, R02 = row[_R_R], row[_R_R + 1], row[_R_R + 2]
@@ -832,7 +855,6 @@ def _predictive_rows(
     R20, R21, R22 = row[_R_R + 6], row[_R_R + 7], row[_R_R + 8]
     s0, s1, s2 = row[_R_SCALE], row[_R_SCALE + 1], row[_R_SCALE + 2]
     v0, v1, v2 = row[_R_V], row[_R_V + 1], row[_R_V + 2]
-    skipped = 0
     gmin = np.inf
     gmin_l = -1.0
     n_in = 0
@@ -902,45 +924,108 @@ def _predictive_rows(
             if gam < gstar:
                 gstar = gam
                 lstar = li
-    # ---- one escape direction across the path for every link inside: the soonest one
+    return n_in, lstar, gmin, gmin_l
+
+
+@njit(cache=True)
+def _choose_escape(
+    pws: np.ndarray,
+    lstar: int,
+    X: np.ndarray,
+    spheres: np.ndarray,
+    row: np.ndarray,
+    c: float,
+    n: int,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    gb: float,
+    esc: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The escape direction ``esc`` (3,) across the path at the deepest link ``lstar``: of
+    ESCAPE_DIRS candidates the one the slowest link inside completes soonest, the last tick's
+    kept unless a candidate is ESCAPE_HYSTERESIS sooner."""  # fmt: skip
+    ux, uy, uz = pws[lstar, _PU], pws[lstar, _PU + 1], pws[lstar, _PU + 2]
+    un = math.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / un, uy / un, uz / un
+    # a ⊥ u from the world axis least along u, b = u × a
+    if abs(ux) <= abs(uy) and abs(ux) <= abs(uz):
+        a0, a1, a2 = 0.0, uz, -uy
+    elif abs(uy) <= abs(uz):
+        a0, a1, a2 = -uz, 0.0, ux
+    else:
+        a0, a1, a2 = uy, -ux, 0.0
+    an = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    a0, a1, a2 = a0 / an, a1 / an, a2 / an
+    b0, b1, b2 = uy * a2 - uz * a1, uz * a0 - ux * a2, ux * a1 - uy * a0
+    tbest = np.inf
+    e0 = e1 = e2 = 0.0
+    for j in range(ESCAPE_DIRS):
+        th = 2.0 * math.pi * j / ESCAPE_DIRS
+        ct, st = math.cos(th), math.sin(th)
+        f0, f1, f2 = ct * a0 + st * b0, ct * a1 + st * b1, ct * a2 + st * b2
+        tj = _escape_time(f0, f1, f2, pws, X, spheres, row, c, n, lb, ub, gb)
+        if tj < tbest:
+            tbest = tj
+            e0, e1, e2 = f0, f1, f2
+    # the last tick's direction (made ⊥ u again) stays unless a candidate is clearly sooner
+    du = esc[0] * ux + esc[1] * uy + esc[2] * uz
+    p0, p1, p2 = esc[0] - du * ux, esc[1] - du * uy, esc[2] - du * uz
+    pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if pn > 0.5:
+        p0, p1, p2 = p0 / pn, p1 / pn, p2 / pn
+        tp = _escape_time(p0, p1, p2, pws, X, spheres, row, c, n, lb, ub, gb)
+        if tp <= (1.0 + ESCAPE_HYSTERESIS) * tbest:
+            e0, e1, e2 = p0, p1, p2
+    esc[0], esc[1], esc[2] = e0, e1, e2
+
+
+@njit(cache=True)
+def _predictive_rows(
+    X: np.ndarray,
+    spheres: np.ndarray,
+    links: np.ndarray,
+    row: np.ndarray,
+    mot: float,
+    k: int,
+    xanchor: np.ndarray,
+    xaxis: np.ndarray,
+    jnt: np.ndarray,
+    P: np.ndarray,
+    link_gamma: np.ndarray,
+    grad: np.ndarray,
+    Jp: np.ndarray,
+    Cm: np.ndarray,
+    dv: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    path: np.ndarray,
+    pws: np.ndarray,
+    esc: np.ndarray,
+    m: int,
+    c: float,
+) -> tuple[int, int, float, float]:  # pragma: no cover - compiled
+    """The predictive rows of the fast obstacle ``row`` (index k, motion model ``mot``) from row
+    ``m`` on (module docstring, "Fast objects"); ``esc`` (3,) its escape direction, kept between
+    ticks (zero: none). Returns (rows m, rows skipped, min Γ_r now over the links, its link)."""
+    n = jnt.shape[0]
+    L = links.shape[0]
+    gb = P[W_GB]
+    plead = P[W_PLEAD]
+    pgain = P[W_PGAIN]
+    preach = P[W_PREACH]
+    tmin = 1.0 / P[W_ALPHA]
+    sgb = math.sqrt(gb)
+    s0, s1, s2 = row[_R_SCALE], row[_R_SCALE + 1], row[_R_SCALE + 2]
+    skipped = 0
+    n_in, lstar, gmin, gmin_l = _predict_links(
+        X, spheres, links, row, mot, k, xanchor, xaxis, jnt, P, link_gamma, grad, Jp, path, pws, c
+    )
     if n_in == 0:
         esc[0] = 0.0
         esc[1] = 0.0
         esc[2] = 0.0
     else:
-        ux, uy, uz = pws[lstar, _PU], pws[lstar, _PU + 1], pws[lstar, _PU + 2]
-        un = math.sqrt(ux * ux + uy * uy + uz * uz)
-        ux, uy, uz = ux / un, uy / un, uz / un
-        # a ⊥ u from the world axis least along u, b = u × a
-        if abs(ux) <= abs(uy) and abs(ux) <= abs(uz):
-            a0, a1, a2 = 0.0, uz, -uy
-        elif abs(uy) <= abs(uz):
-            a0, a1, a2 = -uz, 0.0, ux
-        else:
-            a0, a1, a2 = uy, -ux, 0.0
-        an = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        a0, a1, a2 = a0 / an, a1 / an, a2 / an
-        b0, b1, b2 = uy * a2 - uz * a1, uz * a0 - ux * a2, ux * a1 - uy * a0
-        tbest = np.inf
-        e0 = e1 = e2 = 0.0
-        for j in range(ESCAPE_DIRS):
-            th = 2.0 * math.pi * j / ESCAPE_DIRS
-            ct, st = math.cos(th), math.sin(th)
-            f0, f1, f2 = ct * a0 + st * b0, ct * a1 + st * b1, ct * a2 + st * b2
-            tj = _escape_time(f0, f1, f2, pws, X, spheres, row, c, n, lb, ub, gb)
-            if tj < tbest:
-                tbest = tj
-                e0, e1, e2 = f0, f1, f2
-        # the last tick's direction (made ⊥ u again) stays unless a candidate is clearly sooner
-        du = esc[0] * ux + esc[1] * uy + esc[2] * uz
-        p0, p1, p2 = esc[0] - du * ux, esc[1] - du * uy, esc[2] - du * uz
-        pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-        if pn > 0.5:
-            p0, p1, p2 = p0 / pn, p1 / pn, p2 / pn
-            tp = _escape_time(p0, p1, p2, pws, X, spheres, row, c, n, lb, ub, gb)
-            if tp <= (1.0 + ESCAPE_HYSTERESIS) * tbest:
-                e0, e1, e2 = p0, p1, p2
-        esc[0], esc[1], esc[2] = e0, e1, e2
+        _choose_escape(pws, lstar, X, spheres, row, c, n, lb, ub, gb, esc)
     # ---- the rows: along the escape direction for a link inside, a predictive barrier for the others
     for li in range(L):
         if pws[li, _PV] == 0.0:
@@ -987,6 +1072,17 @@ def _predictive_rows(
 
 
 @njit(cache=True, inline="always")
+def _fast_motion(row: np.ndarray, k: int, P: np.ndarray, n: int) -> float:  # pragma: no cover - compiled
+    """Obstacle row k's motion model (``P`` after the joint arrays) when it gets predictive rows:
+    it has one, its speed is at least ``pred_speed`` and its envelope is an ellipsoid; else NaN."""
+    i = W_ARR + 3 * n + k
+    if i >= P.shape[0] or not _ellipsoid(row):
+        return np.nan
+    v2 = row[_R_V] * row[_R_V] + row[_R_V + 1] * row[_R_V + 1] + row[_R_V + 2] * row[_R_V + 2]
+    return P[i] if v2 > 0.0 and v2 >= P[W_PSPEED] * P[W_PSPEED] else np.nan
+
+
+@njit(cache=True, inline="always")
 def _barrier_rows(
     X: np.ndarray,
     spheres: np.ndarray,
@@ -1002,16 +1098,11 @@ def _barrier_rows(
     Jp: np.ndarray,
     Cm: np.ndarray,
     dv: np.ndarray,
-    lb: np.ndarray,
-    ub: np.ndarray,
-    path: np.ndarray,
-    pws: np.ndarray,
-    escape: np.ndarray,
-) -> tuple[int, int, float, float, float]:  # pragma: no cover - compiled
+    lb: np.ndarray, ub: np.ndarray, path: np.ndarray, pws: np.ndarray, escape: np.ndarray,
+) -> tuple[int, int, float, float, float]:  # pragma: no cover - compiled  # fmt: skip
     """All barrier rows: per obstacle and link the sphere with the smallest Γ_r (into link_gamma),
-    a row for it while Γ_r < Γ_on; for a fast obstacle with a motion model the predictive row of
-    the sphere with the smallest Γ_r over the obstacle's predicted path (module docstring). Returns
-    (rows m, rows skipped, min Γ_r, its link, its obstacle).
+    a row for it while Γ_r < Γ_on (a fast obstacle: :func:`_predictive_rows`). Returns (rows m,
+    rows skipped, min Γ_r, its link, its obstacle).
 
     One piece on purpose: helpers called per link or per row (inlined or not) made the tick ~25 %
     slower (measured; numba's reference counting of their array arguments in the hot loop)."""
@@ -1026,9 +1117,6 @@ def _barrier_rows(
     gmin_l = -1.0
     gmin_k = -1.0
     L = links.shape[0]
-    moff = W_ARR + 3 * n
-    nmot = P.shape[0] - moff  # rows with a motion model entry
-    pspeed = P[W_PSPEED]
     for k in range(rows.shape[0]):
         row = rows[k]
         c = _row_factor(row, mink)
@@ -1043,20 +1131,16 @@ def _barrier_rows(
         kind, hl = row[_R_KIND], row[_R_HL]
         rad = -1.0
         i0 = i1 = i2 = 0.0
-        if k < nmot:
-            mot = P[moff + k]
-            v2 = row[_R_V] * row[_R_V] + row[_R_V + 1] * row[_R_V + 1] + row[_R_V + 2] * row[_R_V + 2]
-            if mot == mot and v2 > 0.0 and v2 >= pspeed * pspeed and _ellipsoid(row):
-                m, sk, gk, gl = _predictive_rows(
-                    X, spheres, links, row, mot, k, xanchor, xaxis, jnt, P, link_gamma, grad, Jp, Cm, dv,
-                    lb, ub, path, pws, escape[k], m, c,
-                )  # fmt: skip
-                skipped += sk
-                if gk < gmin:
-                    gmin = gk
-                    gmin_l = gl
-                    gmin_k = k
-                continue
+        mot = _fast_motion(row, k, P, n)
+        if mot == mot:  # a fast obstacle with a motion model: its predictive rows
+            m, sk, gk, gl = _predictive_rows(
+                X, spheres, links, row, mot, k, xanchor, xaxis, jnt, P, link_gamma, grad, Jp, Cm, dv,
+                lb, ub, path, pws, escape[k], m, c,
+            )  # fmt: skip
+            skipped += sk
+            if gk < gmin:
+                gmin, gmin_l, gmin_k = gk, gl, k
+            continue
         for li in range(L):
             a, b = links[li, 0], links[li, 1]
             best = np.inf
@@ -1219,12 +1303,9 @@ def wholearm_qdot(
     grad = ws[o : o + 3]
     vo = ws[o + 3 : o + 6]
     o += 6
-    path = ws[o : o + 3 * PRED_MAX].reshape((PRED_MAX, 3))
-    o += 3 * PRED_MAX
-    pws = ws[o : o + L * (_PJ + 3 * n)].reshape((L, _PJ + 3 * n))
-    o += L * (_PJ + 3 * n)
-    escape = ws[o : o + 3 * K].reshape((K, 3))
-    o += 3 * K
+    path, o = ws[o : o + 3 * PRED_MAX].reshape((PRED_MAX, 3)), o + 3 * PRED_MAX
+    pws, o = ws[o : o + L * (_PJ + 3 * n)].reshape((L, _PJ + 3 * n)), o + L * (_PJ + 3 * n)
+    escape, o = ws[o : o + 3 * K].reshape((K, 3)), o + 3 * K  # kept between ticks
     qinfo = ws[o : o + INFO_LEN]
     qws = ws[o + INFO_LEN :]
     _objective_terms(J_ee, xd, qdot_post, P, H, g)
