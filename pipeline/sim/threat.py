@@ -12,14 +12,20 @@ The trial is ``threatened`` when a moving link's collision geometry comes within
 close (a vectorised pre-filter), so that a trial pays a few ms for it.
 
 The physical limit (:func:`limit_bound`) of a threatened trial: the link must have moved by at
-least the deepest penetration ``δ`` of the nominal arm into the object (moving a body by ``s``
-changes its distance to another by at most ``s``) by the time ``t_deep`` of that penetration,
-starting from the nominal motion when the object is first seen (its launch plus the tracker's
-latency). With the link point's speed bounded by ``V = max_s |Σ_i J_i (q̇max_i + |q̇nom_i|) s_i|``
-and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vectors ``s ∈ {−1, 1}⁷``
-(the exact largest point speed over the box of joint rates: the farthest vertex of its zonotope;
-``J_i`` the columns of the point's position Jacobian at the nominal posture; ``q̈max`` =
-``[threat] joint_accel_deg``), the time it needs is at least
+least the deepest penetration ``δ`` of the nominal arm into the object by the time ``t_deep`` of
+that penetration, starting from the nominal motion when the object is first seen (its launch plus
+the tracker's latency). The signed distance between two convex bodies changes at ``n · (v_p −
+v_o)``, ``p`` the witness point on the link, ``n`` the penetration's normal (Danskin's theorem: the
+rate of a minimum is the rate at its minimiser); the link's part ``n · J q̇`` is at most
+``V = Σ_i |n · J_i| (q̇max_i + |q̇nom_i|)`` (each joint at its limit with the sign of its term), its
+rate of change at most ``A = Σ_i |n · J_i| q̈max_i``, ``J_i`` the columns of the witness point's
+position Jacobian at the nominal posture, ``q̈max`` = ``[threat] joint_accel_deg``. Joint motions
+that move the surface along itself do not count: a column turning about its own axis (the
+base link about joint 1) cannot leave at all (``need`` is then capped at :data:`NEED_CAP`). When
+the normal is degenerate (the witness points coincide) the point's largest speed over the box of
+joint rates bounds it instead: ``V = max_s |Σ_i J_i (q̇max_i + |q̇nom_i|) s_i|`` over the sign
+vectors ``s ∈ {−1, 1}⁷`` (the farthest vertex of its zonotope), and ``A`` likewise. The time it
+needs is at least
 ``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
 ``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
 when it is ≥ 0. It is a lower bound in the local-Jacobian sense (the Jacobian at the nominal
@@ -46,6 +52,9 @@ __all__ = [
     "stopping_time",
 ]
 
+#: [s] the longest ``need`` recorded: no joint motion changes the distance (a column turning about
+#: its own axis moves its surface points, not its surface), the time is unbounded
+NEED_CAP = 1000.0
 #: [m] extra slack of the bounding-sphere pre-filter (covers a link's motion between samples)
 _SLACK = 0.02
 
@@ -176,6 +185,12 @@ def _zonotope_radius(M: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(_SIGNS @ M.T, axis=1)))
 
 
+def _normal_rate(M: np.ndarray, normal: np.ndarray) -> float:
+    """The largest ``|n · M s|`` over ``s`` in the unit box: ``Σ_i |n · M_i|`` (a linear function's
+    maximum over a box is at a vertex, each joint taking the sign of its own term)."""
+    return float(np.sum(np.abs(normal @ M)))
+
+
 def limit_bound(
     scene: Any,
     q: np.ndarray,
@@ -185,10 +200,14 @@ def limit_bound(
     depth: float,
     qdot_max: np.ndarray,
     qddot_max: float,
+    normal: np.ndarray | None = None,
 ) -> float:
     """Least time [s] (module docstring) for the point ``point`` (3,) [m, world] of ``body`` at
     joint posture ``q`` (7,) to move ``depth`` [m]: joint speeds ≤ ``qdot_max`` (7,) [rad/s] plus the
-    nominal ``qdot_nominal`` (7,), accelerations ≤ ``qddot_max`` [rad/s²]."""
+    nominal ``qdot_nominal`` (7,), accelerations ≤ ``qddot_max`` [rad/s²]. ``normal`` (3,): the
+    direction of the signed distance at that point (the penetration's normal); the distance then
+    changes at ``n · J q̇``, bounded by ``Σ_i |n · J_i| q̇max_i`` (module docstring), else by the
+    point's largest speed."""
     m = scene.model
     d = mujoco.MjData(m)
     d.qpos[scene.qadr] = q
@@ -197,9 +216,15 @@ def limit_bound(
     jp = np.zeros((3, m.nv))
     mujoco.mj_jac(m, d, jp, None, np.asarray(point, float), int(body))
     Jp = jp[:, scene.dadr]
-    v = _zonotope_radius(Jp * (np.asarray(qdot_max, float) + np.abs(qdot_nominal))[None, :])
-    a = _zonotope_radius(Jp * float(qddot_max))
-    return stopping_time(depth, v, a)
+    rates = np.asarray(qdot_max, float) + np.abs(qdot_nominal)
+    if normal is not None:
+        n = np.asarray(normal, float) / np.linalg.norm(normal)
+        v = _normal_rate(Jp * rates[None, :], n)
+        a = _normal_rate(Jp * float(qddot_max), n)
+    else:
+        v = _zonotope_radius(Jp * rates[None, :])
+        a = _zonotope_radius(Jp * float(qddot_max))
+    return min(stopping_time(depth, v, a), NEED_CAP)
 
 
 class _Sweep:
@@ -230,6 +255,7 @@ class _Sweep:
         self.fromto = np.zeros(6)
         self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
         self.pt = np.zeros(3)
+        self.normal: np.ndarray | None = None  # the deepest penetration's direction (None: degenerate)
         self.first: float | None = None
 
     def _posture(self, s: int) -> np.ndarray:
@@ -261,6 +287,9 @@ class _Sweep:
             if dist < self.best:
                 self.best, self.geom, self.k, self.b = float(dist), g, s, b
                 self.pt = self.fromto[:3].copy()
+                nv = self.fromto[3:] - self.fromto[:3]
+                nn = float(np.linalg.norm(nv))
+                self.normal = nv / nn if nn > 1e-9 else None
         return low
 
     def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
@@ -346,7 +375,7 @@ def assess_threat(
     kr = int(rec_of_step[best_k])
     qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
     need = limit_bound(
-        sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg)
+        sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg), sw.normal
     )
     had = t_deep - (float(launch[best_b]) + cfg.sensing.latency)
     return ThreatResult(
