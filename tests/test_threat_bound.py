@@ -1,10 +1,10 @@
-"""The physical limit's rate: the signed distance of a link changes at ``n · J q̇``.
+"""The physical limit ignores a joint that turns a link's geom onto itself.
 
-Checked against geometry, not against the code's own output: the bound on ``n · J s`` over the
-box of joint rates is attained and never exceeded; a column turning about its own axis (the
-LWR's base link about joint 1) cannot change its distance to anything, so no dodge of it is
-feasible, while the point-speed bound called it feasible; a link the other joints can move
-keeps a finite bound no faster than the point's largest speed.
+Checked against geometry, not against the code's own output: a capsule turned about its own
+axis by the joint that carries it occupies the same space in every posture (MuJoCo's own
+distance to a probe does not change); such a joint is found for the LWR's roll links and never
+for a pitch joint; the base column, moved only by joint 1 about its own axis, cannot dodge
+(``need`` capped), while the point-speed bound alone called a 3 cm dodge easy.
 """
 
 from __future__ import annotations
@@ -15,60 +15,88 @@ import pytest
 
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.context import prepare
-from pipeline.sim.threat import NEED_CAP, _normal_rate, _zonotope_radius, limit_bound
+from pipeline.sim.threat import NEED_CAP, limit_bound, own_roll_joint
 
 
-def test_normal_rate_is_the_largest_normal_speed_over_the_box() -> None:
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        M = rng.standard_normal((3, 7))
-        n = rng.standard_normal(3)
-        n /= np.linalg.norm(n)
-        v = _normal_rate(M, n)
-        s = rng.uniform(-1.0, 1.0, (4000, 7))
-        assert np.max(np.abs(s @ (n @ M))) <= v + 1e-12
-        assert np.isclose(np.abs(np.sign(n @ M) @ (n @ M)), v)  # attained at a vertex
-        assert v <= _zonotope_radius(M) + 1e-12  # never above the point's largest speed
-
-
-@pytest.fixture(scope="module")
-def lwr():  # type: ignore[no-untyped-def]
-    ctx = load_inputs()
+@pytest.fixture(scope="module", params=[None, "iiwa14"])
+def arm(request):  # type: ignore[no-untyped-def]
+    ctx = load_inputs(robot=request.param)
     return ctx, prepare(ctx)
 
 
-def _surface_point(prep, body_name: str, q: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
-    """A point on the side of ``body_name``'s capsule at posture ``q``, and its outward normal
-    (perpendicular to the capsule's axis)."""
+def _kin(prep, q):  # type: ignore[no-untyped-def]
+    sc = prep.scene
+    d = mujoco.MjData(sc.model)
+    d.qpos[sc.qadr] = q
+    mujoco.mj_kinematics(sc.model, d)
+    return d
+
+
+def _link_geom(prep, name: str) -> int:  # type: ignore[no-untyped-def]
+    m = prep.scene.model
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+    return next(int(g) for g in prep.scene.moving_geoms if m.geom_bodyid[g] == body)
+
+
+def test_a_roll_joint_leaves_its_geom_where_it_is_and_a_pitch_joint_does_not(arm) -> None:  # type: ignore[no-untyped-def]
+    ctx, prep = arm
     sc = prep.scene
     m = sc.model
-    d = mujoco.MjData(m)
-    d.qpos[sc.qadr] = q
-    mujoco.mj_kinematics(m, d)
-    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body_name)
-    g = next(int(g) for g in sc.moving_geoms if m.geom_bodyid[g] == body)
-    axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
-    side = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-    side /= np.linalg.norm(side)
-    return body, d.geom_xpos[g] + m.geom_size[g][0] * side, side
+    q0 = np.asarray(prep.q_home, float)
+    rng = np.random.default_rng(0)
+    probes = rng.uniform(-0.6, 0.6, (12, 3)) + np.array([0.3, 0.0, 0.6])
+    found = {}
+    for name in ("link1", "link2", "link3", "link4", "link5", "link7"):
+        g = _link_geom(prep, name)
+        k = own_roll_joint(sc, _kin(prep, q0), g)
+        found[name] = k
+        # turning joint k (if any) by 1 rad: MuJoCo's distance from the geom to every probe point
+        # is unchanged exactly when the joint maps the geom onto itself
+        q1 = q0.copy()
+        j = k if k is not None else int(name[-1]) - 1
+        q1[j] += 1.0
+        d0, d1 = _kin(prep, q0), _kin(prep, q1)
+        moved = []
+        for p in probes:
+            dist = []
+            for d in (d0, d1):
+                xpos, xmat = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3)
+                local = xmat.T @ (p - xpos)
+                r, h = m.geom_size[g][0], m.geom_size[g][1]
+                z = np.clip(local[2], -h, h) if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_SPHERE else 0.0
+                dist.append(np.linalg.norm(local - np.array([0.0, 0.0, z])) - r)
+            moved.append(abs(dist[1] - dist[0]))
+        if k is not None:
+            assert max(moved) < 1e-9, (name, max(moved))
+        else:
+            assert max(moved) > 1e-3, name  # its own joint really moves it
+    assert found["link1"] == 0 and found["link3"] == 2 and found["link5"] == 4
+    assert found["link2"] is None and found["link4"] is None
 
 
-def test_a_column_turning_about_its_own_axis_cannot_leave(lwr) -> None:  # type: ignore[no-untyped-def]
-    ctx, prep = lwr
+def test_the_base_column_cannot_dodge(arm) -> None:  # type: ignore[no-untyped-def]
+    ctx, prep = arm
+    sc = prep.scene
     qdmax = np.radians(np.asarray(ctx.config.robot.speed_limits_deg, float))
     q = np.asarray(prep.q_home, float)
-    body, p, n = _surface_point(prep, "link1", q)
-    args = (prep.scene, q, np.zeros(7), p, body, 0.03, qdmax, np.radians(1500.0))
-    assert limit_bound(*args, normal=n) == NEED_CAP  # no joint rate moves its surface
-    assert limit_bound(*args) < 1.0  # the point-speed bound called a 3 cm dodge possible within a second
+    g = _link_geom(prep, "link1")
+    d = _kin(prep, q)
+    p = d.geom_xpos[g] + np.array([prep.scene.model.geom_size[g][0], 0.0, 0.0])
+    body = int(sc.model.geom_bodyid[g])
+    args = (sc, q, np.zeros(7), p, body, 0.03, qdmax, np.radians(1500.0))
+    assert limit_bound(*args, geom=g) == NEED_CAP
+    assert limit_bound(*args) < 1.0  # the point's speed alone called it possible within a second
 
 
-def test_a_link_the_joints_move_keeps_a_finite_bound_no_faster_than_the_point(lwr) -> None:  # type: ignore[no-untyped-def]
-    ctx, prep = lwr
+def test_dropping_a_joint_never_shortens_the_bound(arm) -> None:  # type: ignore[no-untyped-def]
+    ctx, prep = arm
+    sc = prep.scene
     qdmax = np.radians(np.asarray(ctx.config.robot.speed_limits_deg, float))
     q = np.asarray(prep.q_home, float)
-    for link in ("link3", "link5", "link7"):
-        body, p, n = _surface_point(prep, link, q)
-        args = (prep.scene, q, np.zeros(7), p, body, 0.03, qdmax, np.radians(1500.0))
-        t_normal, t_point = limit_bound(*args, normal=n), limit_bound(*args)
-        assert t_point <= t_normal < 1.0, (link, t_point, t_normal)
+    d = _kin(prep, q)
+    for g in sc.moving_geoms:
+        g = int(g)
+        p = d.geom_xpos[g] + np.array([0.0, 0.0, 0.02])
+        body = int(sc.model.geom_bodyid[g])
+        args = (sc, q, np.zeros(7), p, body, 0.03, qdmax, np.radians(1500.0))
+        assert limit_bound(*args, geom=g) >= limit_bound(*args) - 1e-12

@@ -12,23 +12,22 @@ The trial is ``threatened`` when a moving link's collision geometry comes within
 close (a vectorised pre-filter), so that a trial pays a few ms for it.
 
 The physical limit (:func:`limit_bound`) of a threatened trial: the link must have moved by at
-least the deepest penetration ``δ`` of the nominal arm into the object by the time ``t_deep`` of
-that penetration, starting from the nominal motion when the object is first seen (its launch plus
-the tracker's latency). The signed distance between two convex bodies changes at ``n · (v_p −
-v_o)``, ``p`` the witness point on the link, ``n`` the penetration's normal (Danskin's theorem: the
-rate of a minimum is the rate at its minimiser); the link's part ``n · J q̇`` is at most
-``V = Σ_i |n · J_i| (q̇max_i + |q̇nom_i|)`` (each joint at its limit with the sign of its term), its
-rate of change at most ``A = Σ_i |n · J_i| q̈max_i``, ``J_i`` the columns of the witness point's
-position Jacobian at the nominal posture, ``q̈max`` = ``[threat] joint_accel_deg``. Joint motions
-that move the surface along itself do not count: a column turning about its own axis (the
-base link about joint 1) cannot leave at all (``need`` is then capped at :data:`NEED_CAP`). When
-the normal is degenerate (the witness points coincide) the point's largest speed over the box of
-joint rates bounds it instead: ``V = max_s |Σ_i J_i (q̇max_i + |q̇nom_i|) s_i|`` over the sign
-vectors ``s ∈ {−1, 1}⁷`` (the farthest vertex of its zonotope), and ``A`` likewise. The time it
-needs is at least
+least the deepest penetration ``δ`` of the nominal arm into the object (moving a body by ``s``
+changes its distance to another by at most ``s``) by the time ``t_deep`` of that penetration,
+starting from the nominal motion when the object is first seen (its launch plus the tracker's
+latency). With the link point's speed bounded by ``V = max_s |Σ_i J_i (q̇max_i + |q̇nom_i|) s_i|``
+and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vectors ``s ∈ {−1, 1}⁷``
+(the exact largest point speed over the box of joint rates: the farthest vertex of its zonotope;
+``J_i`` the columns of the point's position Jacobian at the nominal posture; ``q̈max`` =
+``[threat] joint_accel_deg``), the time it needs is at least
 ``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
 ``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
-when it is ≥ 0. It is a lower bound in the local-Jacobian sense (the Jacobian at the nominal
+when it is ≥ 0. A joint whose rotation maps the link's geom onto itself does not move the geom at
+all, however fast its points go (:func:`own_roll_joint`: the base column about joint 1, the LWR's
+and iiwa's roll links 3, 5, 7 about their own joints, a sphere about an axis through its centre):
+its column is dropped from ``J`` (exact in every posture, that joint's axis being fixed in the
+link's frame); a link with no joint left to move it cannot dodge (``need`` =
+:data:`NEED_CAP`). It is a lower bound in the local-Jacobian sense (the Jacobian at the nominal
 posture, not along the escape), i.e. an optimistic test of feasibility.
 """
 
@@ -52,7 +51,7 @@ __all__ = [
     "stopping_time",
 ]
 
-#: [s] the longest ``need`` recorded: no joint motion changes the distance (a column turning about
+#: [s] the longest ``need`` recorded: no joint is left that moves the link (a column turning about
 #: its own axis moves its surface points, not its surface), the time is unbounded
 NEED_CAP = 1000.0
 #: [m] extra slack of the bounding-sphere pre-filter (covers a link's motion between samples)
@@ -185,10 +184,33 @@ def _zonotope_radius(M: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(_SIGNS @ M.T, axis=1)))
 
 
-def _normal_rate(M: np.ndarray, normal: np.ndarray) -> float:
-    """The largest ``|n · M s|`` over ``s`` in the unit box: ``Σ_i |n · M_i|`` (a linear function's
-    maximum over a box is at a vertex, each joint taking the sign of its own term)."""
-    return float(np.sum(np.abs(normal @ M)))
+def own_roll_joint(scene: Any, d: Any, geom: int, tol: float = 1e-6) -> int | None:
+    """The index (into the controlled joints) of the joint that turns ``geom``'s body directly (no
+    joint between them) when that rotation maps the geom onto itself: a sphere centred on the
+    joint's axis, or a capsule / cylinder whose axis is the joint's axis (``d``: kinematics of the
+    posture; ``tol`` [m, rad]). The joint's axis is then fixed in the body's frame, so the geom is
+    invariant under it in every posture: that joint cannot move the geom at all (a column turning
+    about its own axis). None otherwise."""
+    m = scene.model
+    b = int(m.geom_bodyid[geom])
+    while m.body_jntnum[b] == 0 and b > 0:  # a body welded to its parent turns with its joint
+        b = int(m.body_parentid[b])
+    if m.body_jntnum[b] != 1:
+        return None
+    j = int(m.body_jntadr[b])
+    qadr = [int(a) for a in scene.qadr]
+    if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or int(m.jnt_qposadr[j]) not in qadr:
+        return None
+    axis, anchor = d.xaxis[j], d.xanchor[j]
+    if np.linalg.norm(np.cross(d.geom_xpos[geom] - anchor, axis)) > tol:
+        return None
+    kind = int(m.geom_type[geom])
+    if kind != mujoco.mjtGeom.mjGEOM_SPHERE:
+        if kind not in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+            return None
+        if np.linalg.norm(np.cross(d.geom_xmat[geom].reshape(3, 3)[:, 2], axis)) > tol:
+            return None
+    return qadr.index(int(m.jnt_qposadr[j]))
 
 
 def limit_bound(
@@ -200,14 +222,13 @@ def limit_bound(
     depth: float,
     qdot_max: np.ndarray,
     qddot_max: float,
-    normal: np.ndarray | None = None,
+    geom: int | None = None,
 ) -> float:
     """Least time [s] (module docstring) for the point ``point`` (3,) [m, world] of ``body`` at
     joint posture ``q`` (7,) to move ``depth`` [m]: joint speeds ≤ ``qdot_max`` (7,) [rad/s] plus the
-    nominal ``qdot_nominal`` (7,), accelerations ≤ ``qddot_max`` [rad/s²]. ``normal`` (3,): the
-    direction of the signed distance at that point (the penetration's normal); the distance then
-    changes at ``n · J q̇``, bounded by ``Σ_i |n · J_i| q̇max_i`` (module docstring), else by the
-    point's largest speed."""
+    nominal ``qdot_nominal`` (7,), accelerations ≤ ``qddot_max`` [rad/s²]. ``geom``: the link's
+    geom the point lies on; a joint that leaves it invariant (:func:`own_roll_joint`) does not
+    count (the time is capped at :data:`NEED_CAP` when no joint is left that moves it)."""
     m = scene.model
     d = mujoco.MjData(m)
     d.qpos[scene.qadr] = q
@@ -215,15 +236,11 @@ def limit_bound(
     mujoco.mj_comPos(m, d)
     jp = np.zeros((3, m.nv))
     mujoco.mj_jac(m, d, jp, None, np.asarray(point, float), int(body))
-    Jp = jp[:, scene.dadr]
-    rates = np.asarray(qdot_max, float) + np.abs(qdot_nominal)
-    if normal is not None:
-        n = np.asarray(normal, float) / np.linalg.norm(normal)
-        v = _normal_rate(Jp * rates[None, :], n)
-        a = _normal_rate(Jp * float(qddot_max), n)
-    else:
-        v = _zonotope_radius(Jp * rates[None, :])
-        a = _zonotope_radius(Jp * float(qddot_max))
+    Jp = jp[:, scene.dadr].copy()
+    if geom is not None and (still := own_roll_joint(scene, d, int(geom))) is not None:
+        Jp[:, still] = 0.0  # its rotation maps the geom onto itself
+    v = _zonotope_radius(Jp * (np.asarray(qdot_max, float) + np.abs(qdot_nominal))[None, :])
+    a = _zonotope_radius(Jp * float(qddot_max))
     return min(stopping_time(depth, v, a), NEED_CAP)
 
 
@@ -255,7 +272,6 @@ class _Sweep:
         self.fromto = np.zeros(6)
         self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
         self.pt = np.zeros(3)
-        self.normal: np.ndarray | None = None  # the deepest penetration's direction (None: degenerate)
         self.first: float | None = None
 
     def _posture(self, s: int) -> np.ndarray:
@@ -287,9 +303,6 @@ class _Sweep:
             if dist < self.best:
                 self.best, self.geom, self.k, self.b = float(dist), g, s, b
                 self.pt = self.fromto[:3].copy()
-                nv = self.fromto[3:] - self.fromto[:3]
-                nn = float(np.linalg.norm(nv))
-                self.normal = nv / nn if nn > 1e-9 else None
         return low
 
     def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
@@ -375,7 +388,7 @@ def assess_threat(
     kr = int(rec_of_step[best_k])
     qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
     need = limit_bound(
-        sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg), sw.normal
+        sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg), best_geom
     )
     had = t_deep - (float(launch[best_b]) + cfg.sensing.latency)
     return ThreatResult(
