@@ -531,6 +531,9 @@ def arm_tick(
     """
     b = TickBuffers(*buffers)
     a = ArmArrays(*arm)
+    qd = np.empty(7)  # the last tick's rates (the QP's acceleration window), before _tick writes its own
+    for k in range(7):
+        qd[k] = b.out[O_AT.qdot + k]
     _tick(x, J, q, b)
     P, rows, out = b.P, b.rows, b.out
     mode = int(P[P_AT.mode])
@@ -540,7 +543,6 @@ def arm_tick(
             for j in range(rows.shape[1]):
                 a.rows[i_box, j] = rows[i_box, j]
     qpost = _posture(P, q)
-    qd = np.empty(7)
     wholearm_qdot(
         q,
         qpost,

@@ -167,6 +167,10 @@ PARAMS = PackedLayout(
         ("pred_reach", 1),  # fraction of the link's attainable normal speed a predictive row may ask
         ("gravity", 1),  # [m/s²] along −z, of a ballistic row in flight
         ("flight_margin", 1),  # [m] a ballistic row is in flight while its centre is this far above ground
+        (
+            "accel_step",
+            1,
+        ),  # [rad/s] the most a joint rate may change per tick (acceleration x period; 0: any)
     ]
 )
 W_ALPHA, W_GON, W_GB = PARAMS.offset("alpha"), PARAMS.offset("gamma_on"), PARAMS.offset("gamma_barrier")
@@ -185,6 +189,7 @@ W_PLEAD, W_PGAIN, W_PREACH = (
     PARAMS.offset("pred_reach"),
 )
 W_GRAV, W_FMARG = PARAMS.offset("gravity"), PARAMS.offset("flight_margin")
+W_ASTEP = PARAMS.offset("accel_step")
 W_ARR = PARAMS.width  # qdot_max (n) | q_min (n) | q_max (n) | motion (K_m, optional)
 
 #: the most path samples of a predictive row (``predict_samples`` is at most this)
@@ -250,6 +255,9 @@ class WholeArmParams:
     the escape is to be done ``predict_lead`` [s] (0.05) before the closest approach at the rate
     ``predict_gain`` / (time left) (2) [1/s], never more than ``predict_reach`` (0.9) of the
     normal speed the joints' bounds allow.
+
+    ``accel_step`` [rad/s]: the most a joint rate may change from one tick to the next (the joint
+    acceleration limit times the control period; 0: no limit, the rates may step).
     """
 
     qdot_max: tuple[float, ...]
@@ -275,6 +283,7 @@ class WholeArmParams:
     predict_reach: float = 0.9
     gravity: float = 9.81
     flight_margin: float = 0.02
+    accel_step: float = 0.0
 
 
 def pack_wholearm(p: WholeArmParams) -> np.ndarray:
@@ -297,11 +306,12 @@ def pack_wholearm(p: WholeArmParams) -> np.ndarray:
         and 0 < p.predict_reach <= 1
         and p.gravity >= 0
         and p.flight_margin >= 0
+        and p.accel_step >= 0
     ):
         raise DataError(
             "whole-arm params: predict_speed >= 0, predict_horizon > 0, "
             f"2 <= predict_samples <= {PRED_MAX}, predict_lead >= 0, predict_gain > 0, "
-            "0 < predict_reach <= 1, gravity >= 0, flight_margin >= 0"
+            "0 < predict_reach <= 1, gravity >= 0, flight_margin >= 0, accel_step >= 0"
         )
     if any(math.isinf(v) and v > 0 for v in p.motion):
         raise DataError("whole-arm params: a motion model is NaN, -inf or a finite resting height")
@@ -329,6 +339,7 @@ def pack_wholearm(p: WholeArmParams) -> np.ndarray:
     P[W_PREACH] = p.predict_reach
     P[W_GRAV] = p.gravity
     P[W_FMARG] = p.flight_margin
+    P[W_ASTEP] = p.accel_step
     P[W_ARR + 3 * n :] = p.motion
     return P
 
@@ -715,11 +726,15 @@ def _objective_terms(
 
 @njit(cache=True, inline="always")
 def _velocity_bounds(
-    q: np.ndarray, P: np.ndarray, lb: np.ndarray, ub: np.ndarray
+    q: np.ndarray, P: np.ndarray, lb: np.ndarray, ub: np.ndarray, qdot_prev: np.ndarray
 ) -> None:  # pragma: no cover - compiled
     """lb, ub (n,) [rad/s]: speed limits and position limits as velocity bounds (q outside its range:
-    move back at most at full speed; a range narrower than 2 δq: its middle)."""
+    move back at most at full speed; a range narrower than 2 δq: its middle); with ``accel_step``
+    > 0 also within ``qdot_prev ± accel_step`` (the joint acceleration limit over one tick; where
+    that window misses the other bounds, its end nearest them: the hardest allowed change
+    towards them)."""
     n = q.shape[0]
+    step = P[W_ASTEP]
     tau = P[W_TAU]
     dq = P[W_QMARG]
     for i in range(n):
@@ -738,6 +753,17 @@ def _velocity_bounds(
             mid = 0.5 * (lo + hi)
             lo = mid
             hi = mid
+        if step > 0.0:
+            wlo, whi = qdot_prev[i] - step, qdot_prev[i] + step
+            if whi < lo:
+                lo = whi
+                hi = whi
+            elif wlo > hi:
+                lo = wlo
+                hi = wlo
+            else:
+                lo = max(lo, wlo)
+                hi = min(hi, whi)
         lb[i] = lo
         ub[i] = hi
 
@@ -1255,7 +1281,9 @@ def wholearm_qdot(
     J_ee (3, n) the flange's position Jacobian; xanchor, xaxis (njnt, 3), xpos (nbody, 3), xmat
     (nbody, 9): MuJoCo's ``data`` arrays after ``mj_kinematics`` (world frame); jnt (n,) int64 joint
     ids; spheres (S, 6), links (L, 2): :class:`ArmSpheres`; rows (K, 38) packed obstacles (pose and
-    twist of this tick; K may be 0); P: :func:`pack_wholearm`. Out: qdot (n,) [rad/s]; info
+    twist of this tick; K may be 0); P: :func:`pack_wholearm`. qdot (n,) [rad/s]: in, the last
+    tick's joint rates (read only with ``accel_step`` > 0: the acceleration window); out, this
+    tick's; info
     (WI_LEN,): QP status (:mod:`pipeline.controller.qp`), barrier rows, rows skipped (q̇ cannot change
     them), slack t [m/s], QP iterations, min Γ_r over links and obstacles, its link and obstacle,
     task error |J_ee q̇ − ẋ_d| [m/s], 1 if a speed or position bound is active; link_gamma (K, L)
@@ -1309,7 +1337,7 @@ def wholearm_qdot(
     qinfo = ws[o : o + INFO_LEN]
     qws = ws[o + INFO_LEN :]
     _objective_terms(J_ee, xd, qdot_post, P, H, g)
-    _velocity_bounds(q, P, lb, ub)
+    _velocity_bounds(q, P, lb, ub, qdot)
     sphere_centres(xpos, xmat, spheres, X)
     m, skipped, gmin, gmin_l, gmin_k = _barrier_rows(
         X,

@@ -316,7 +316,10 @@ class ControlConfig:
     ``predict_horizon`` [s] in ``predict_samples`` samples; each link escapes from the closest
     approach ``predict_lead`` [s] before it at the rate ``predict_gain`` / (time left), asking at
     most ``predict_reach`` of the normal speed its joints allow (``predict_speed`` = inf: off,
-    the reactive rows only). ``posture``: ``auto`` the home posture chosen by
+    the reactive rows only). ``accel_limit`` [rad/s²]: each joint rate changes by at most this
+    times the control period per tick (a bound of the whole-arm QP; 0: none, the rates may step,
+    as validated so far; a deployed arm's limit makes the simulation validate what it can do).
+    ``posture``: ``auto`` the home posture chosen by
     :func:`pipeline.sim.posture.choose_posture` from ``posture_seeds`` IK seeds (``[robot] q_seed``
     a hint), ``seed`` the IK solution nearest ``q_seed`` (the ablation)."""
 
@@ -342,11 +345,16 @@ class ControlConfig:
     predict_lead: float = bounded(0.05, ge=0, unit="s")
     predict_gain: float = bounded(2.0, gt=0)
     predict_reach: float = bounded(0.9, gt=0, le=1)
+    accel_limit: float = bounded(0.0, ge=0, unit="rad/s²", note="(0: none)")
     posture: str = "auto"
     posture_seeds: int = bounded(32, ge=1)
 
     def __post_init__(self) -> None:
         check_bounds(self, "control")
+        require(
+            self.accel_limit == 0.0 or (self.whole_arm and self.qp_limits),
+            "control.accel_limit is a bound of the whole-arm QP: it needs whole_arm = true and qp_limits = true",
+        )
         require(
             len(self.points) <= 2, f"control.points: at most 2 extra control points, got {len(self.points)}"
         )

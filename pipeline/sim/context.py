@@ -490,6 +490,7 @@ def prepare(
         predict_lead=cc.predict_lead,
         predict_gain=cc.predict_gain,
         predict_reach=cc.predict_reach,
+        accel_step=cc.accel_limit * round(1.0 / (cc.rate * cfg.physics.timestep)) * cfg.physics.timestep,
     )
     controls = {
         AvoidanceMode.parse(m): _control_params(AvoidanceMode.parse(m), cfg, ctx.envelope, q_home)
