@@ -100,3 +100,34 @@ def test_dropping_a_joint_never_shortens_the_bound(arm) -> None:  # type: ignore
         body = int(sc.model.geom_bodyid[g])
         args = (sc, q, np.zeros(7), p, body, 0.03, qdmax, np.radians(1500.0))
         assert limit_bound(*args, geom=g) >= limit_bound(*args) - 1e-12
+
+
+def test_a_throw_through_the_base_column_is_ruled_out() -> None:
+    """A ball flying through the base column (and nothing else at first): the counterfactual calls
+    it a threat and the physical limit rules the dodge out, the column being movable by no joint;
+    the same ball a little higher, through the upper arm, stays feasible."""
+    from pipeline.sim.campaign import sample_trials
+    from pipeline.sim.threat import assess_threat
+
+    ctx = load_inputs(preset="thrown")
+    prep = prepare(ctx, ball=True)
+    spec = sample_trials(ctx.config, 1, 0, preset="thrown")[0]
+    dt = prep.scene.model.opt.timestep
+    d = _kin(prep, np.asarray(prep.q_home, float))
+    m = prep.scene.model
+    margins = {}
+    for name in ("link1", "link4"):
+        g = _link_geom(prep, name)
+        c = d.geom_xpos[g].copy()
+        t = np.arange(0.0, 0.6, dt)
+        poses = np.zeros((len(t), 1, 7))
+        poses[:, 0, 0] = c[0]
+        poses[:, 0, 1] = c[1] - 1.5 + 5.0 * t  # through the link's centre at t = 0.3 s
+        poses[:, 0, 2] = c[2]
+        poses[:, 0, 3] = 1.0
+        res = assess_threat(prep, ctx, spec, poses, np.zeros(1), dt, 4 * dt, ("box",))
+        assert res.threatened and res.link is not None
+        margins[name] = (res.link, res.margin, res.need)
+    link, margin, need = margins["link1"]
+    assert link == "link1" and need == NEED_CAP and margin < 0
+    assert margins["link4"][0] != "link1" and margins["link4"][1] > 0, margins

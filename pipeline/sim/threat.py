@@ -22,7 +22,9 @@ and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vect
 ``[threat] joint_accel_deg``), the time it needs is at least
 ``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
 ``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
-when it is ≥ 0. A joint whose rotation maps the link's geom onto itself does not move the geom at
+when it is ≥ 0. Every link the nominal arm pushes into an object must get out (each at its own
+deepest penetration, the joints at their limits for it alone): the trial's margin is the smallest
+of the links', and that link is the one reported. A joint whose rotation maps the link's geom onto itself does not move the geom at
 all, however fast its points go (:func:`own_roll_joint`: the base column about joint 1, the LWR's
 and iiwa's roll links 3, 5, 7 about their own joints, a sphere about an axis through its centre):
 its column is dropped from ``J`` (exact in every posture, that joint's axis being fixed in the
@@ -65,8 +67,9 @@ class ThreatResult:
     ``threatened``: the nominal arm came within ``margin`` of an object; ``clearance`` [m] the
     smallest signed distance of the nominal arm to any object (capped at the pre-filter's reach:
     a large value means "far"); ``time`` [s] the first step at or below the margin (None: not
-    threatened); ``link`` the link (body name) of the deepest penetration; ``depth`` [m] how deep;
-    ``t_deep`` [s] when; ``need``, ``had``, ``margin`` [s] of :func:`limit_bound` (None when not
+    threatened); ``link`` the binding link (body name): of the links the nominal arm pushes into an
+    object, the one with the smallest margin; ``depth`` [m] its deepest penetration, ``t_deep`` [s]
+    when; ``need``, ``had``, ``margin`` [s] of :func:`limit_bound` for it (None when not
     threatened)."""
 
     threatened: bool
@@ -272,6 +275,8 @@ class _Sweep:
         self.fromto = np.zeros(6)
         self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
         self.pt = np.zeros(3)
+        #: per link body, its deepest point: (signed distance, geom, step, object, point on the link)
+        self.per_body: dict[int, tuple[float, int, int, int, np.ndarray]] = {}
         self.first: float | None = None
 
     def _posture(self, s: int) -> np.ndarray:
@@ -303,6 +308,9 @@ class _Sweep:
             if dist < self.best:
                 self.best, self.geom, self.k, self.b = float(dist), g, s, b
                 self.pt = self.fromto[:3].copy()
+            body = int(m.geom_bodyid[g])
+            if dist <= self.margin and dist < self.per_body.get(body, (math.inf,))[0]:
+                self.per_body[body] = (float(dist), g, s, b, self.fromto[:3].copy())
         return low
 
     def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
@@ -378,19 +386,25 @@ def assess_threat(
         C = centres[0 if static else rec_of_step[idx]]  # (n, G, 3) or (G, 3)
         gap = np.linalg.norm(poses[idx, b, None, :3] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
         sw.object(b, idx, gap - move, dt)
-    best, best_geom, best_k, best_b, best_pt, first_hit = sw.best, sw.geom, sw.k, sw.b, sw.pt, sw.first
-    if first_hit is None or best_geom < 0:
+    best, first_hit = sw.best, sw.first
+    if first_hit is None or sw.geom < 0 or not sw.per_body:
         return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
-    body = int(m.geom_bodyid[best_geom])
-    link = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body) or str(body)
-    depth = max(tc.margin - best, 0.0)
-    t_deep = float(t_steps[best_k])
-    kr = int(rec_of_step[best_k])
+    # every link the nominal arm pushes into an object must get out: the tightest one binds
     qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
-    need = limit_bound(
-        sc, q_rec[kr], qd_rec[kr], best_pt, body, depth, qdmax, math.radians(tc.joint_accel_deg), best_geom
-    )
-    had = t_deep - (float(launch[best_b]) + cfg.sensing.latency)
+    bound: tuple[float, float, float, float, float, int] | None = None  # margin, need, had, depth, t, body
+    for body, (dist, geom, step, b, pt) in sw.per_body.items():
+        depth = max(tc.margin - dist, 0.0)
+        t_deep = float(t_steps[step])
+        kr = int(rec_of_step[step])
+        need = limit_bound(
+            sc, q_rec[kr], qd_rec[kr], pt, body, depth, qdmax, math.radians(tc.joint_accel_deg), geom
+        )
+        had = t_deep - (float(launch[b]) + cfg.sensing.latency)
+        if bound is None or had - need < bound[0]:
+            bound = (had - need, need, had, depth, t_deep, body)
+    assert bound is not None
+    margin, need, had, depth, t_deep, body = bound
+    link = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body) or str(body)
     return ThreatResult(
         True,
         float(best),
@@ -400,5 +414,5 @@ def assess_threat(
         t_deep=t_deep,
         need=float(need),
         had=float(had),
-        margin=float(had - need),
+        margin=float(margin),
     )
