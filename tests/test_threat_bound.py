@@ -114,7 +114,6 @@ def test_a_throw_through_the_base_column_is_ruled_out() -> None:
     spec = sample_trials(ctx.config, 1, 0, preset="thrown")[0]
     dt = prep.scene.model.opt.timestep
     d = _kin(prep, np.asarray(prep.q_home, float))
-    m = prep.scene.model
     margins = {}
     for name in ("link1", "link4"):
         g = _link_geom(prep, name)
