@@ -156,6 +156,18 @@ class _Box:
         seq = [spec.seed, spec.index, 7] if k == 0 else [spec.seed, spec.index, 7, k]
         self.sensor = tracker_sensor(cfg.sensing, np.random.default_rng(np.random.SeedSequence(seq)))
 
+    def bind(self, d: Any) -> None:
+        """Views of this box's state in the plant's ``MjData`` ``d`` (live: read at every step
+        without a new array each time): position, orientation, linear and angular velocity (qvel),
+        the body's rotation matrix."""
+        a, v = self.qadr, self.dadr
+        self.position = d.qpos[a : a + 3]
+        self.orientation = d.qpos[a + 3 : a + 7]
+        self.xy = d.qpos[a : a + 2]
+        self.linvel = d.qvel[v : v + 3]
+        self.angvel = d.qvel[v + 3 : v + 6]
+        self.xmat = d.xmat[self.body].reshape(3, 3)
+
 
 def box_name(k: int) -> str:
     """The tracked name of box ``k`` (``box``, ``box_1``, …): its ``obstacles/<name>/pose`` topic."""
@@ -189,6 +201,20 @@ class Plant:
         self.t_reach = math.inf
         self.dist = math.inf
         self.boxes = [_Box(spec, b, k, sc, prep.target, cfg, self.dt) for k, b in enumerate(spec.boxes())]
+        for bx in self.boxes:
+            bx.bind(self.d)
+        # the boxes that start later than step 0, by their launch step
+        self._delayed: dict[int, list[_Box]] = {}
+        for bx in self.boxes:
+            if bx.launch_step > 0:
+                self._delayed.setdefault(bx.launch_step, []).append(bx)
+        # every box's pose (7 qpos entries) in one index: the truth of a step in one copy
+        self._pose_index = np.array(
+            [np.arange(bx.qadr, bx.qadr + 7) for bx in self.boxes], dtype=np.int64
+        ).reshape(len(self.boxes), 7)
+        d = self.d
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._ee = d.site_xpos[sc.site]
         self.q0 = self._launch()
         dur = cfg.scenario.max_duration if spec.max_duration is None else spec.max_duration
         self.max_steps = round(dur / self.dt)
@@ -203,6 +229,9 @@ class Plant:
         self.max_dev = 0.0
         self.min_clear = np.inf
         self.fromto = np.zeros(6)
+        # the clearance pairs of :meth:`record`: (moving geom, its link) as Python ints, per box
+        self._pairs = [(int(g), int(li)) for g, li in zip(sc.moving_geoms, self.geom_li, strict=True)]
+        self._target = tuple(float(v) for v in prep.target)
         self.pass_dist = 0.5 * math.hypot(float(sc.box_size[0]), float(sc.box_size[1])) + 0.15
         if spec.object == "ball":
             self.pass_dist = cfg.ball.radius + 0.15
@@ -262,41 +291,41 @@ class Plant:
         (kinematics, collisions), contacts of moving links flagged; returns the tracker frames
         delivered by now (none before a box's launch: it enters the tracked volume then; with
         ``[sensing] oracle`` the true state with its twist at each control instant)."""
-        m, d, sc = self.m, self.d, self.sc
+        d = self.d
         self.step = step
         t = self.t = step * self.dt
-        for bx in self.boxes:
-            if step == bx.launch_step and step > 0:  # a delayed box starts now
+        if step in self._delayed:  # a delayed box starts now
+            for bx in self._delayed[step]:
                 if bx.ball:
                     self._throw(bx, True)
                     continue
-                d.qvel[bx.dadr : bx.dadr + 3] = (bx.velocity[0], bx.velocity[1], 0.0)
-                d.qvel[bx.dadr + 5] = bx.spin
-        mujoco.mj_step1(m, d)
-        for b, bx in enumerate(self.boxes):
-            self.truth[step, b] = d.qpos[bx.qadr : bx.qadr + 7]
-        if d.ncon and obstacle_contact(d.contact.geom, sc.moving_mask, sc.obstacle_mask, self.hit):
-            self.contact_flag = True
-            self.any_contact = True
+                bx.linvel[:] = (bx.velocity[0], bx.velocity[1], 0.0)
+                bx.angvel[2] = bx.spin
+        mujoco.mj_step1(self.m, d)
+        self.truth[step] = self._qpos[self._pose_index]
+        if d.ncon:
+            sc = self.sc
+            if obstacle_contact(d.contact.geom, sc.moving_mask, sc.obstacle_mask, self.hit):
+                self.contact_flag = True
+                self.any_contact = True
         frames: list[TrackerFrame] = []
         for bx in self.boxes:
             if step < bx.launch_step:
                 continue
             if self.oracle:
                 if self.control_due():
-                    ba, bv = bx.qadr, bx.dadr
                     frames.append(
                         TrackerFrame(
                             bx.name,
                             t,
-                            d.qpos[ba : ba + 3].copy(),
-                            d.qpos[ba + 3 : ba + 7].copy(),
-                            d.qvel[bv : bv + 3].copy(),
-                            d.xmat[bx.body].reshape(3, 3) @ d.qvel[bv + 3 : bv + 6],
+                            bx.position.copy(),
+                            bx.orientation.copy(),
+                            bx.linvel.copy(),
+                            bx.xmat @ bx.angvel,
                         )
                     )
                 continue
-            for fr in bx.sensor.observe(t, d.qpos[bx.qadr : bx.qadr + 3], d.qpos[bx.qadr + 3 : bx.qadr + 7]):
+            for fr in bx.sensor.observe(t, bx.position, bx.orientation):
                 frames.append(TrackerFrame(bx.name, fr.t_capture, fr.position, fr.orientation))
         return frames
 
@@ -306,13 +335,13 @@ class Plant:
 
     def joint_state(self) -> JointState:
         """The arm's measured state now (the joint encoders)."""
-        d = self.d
-        return JointState(self.t, d.qpos[self.qs].copy(), d.qvel[self.ds].copy())
+        return JointState(self.t, self._qpos[self.qs].copy(), self._qvel[self.ds].copy())
 
     def apply(self, command: JointCommand) -> None:
         """Set the joint servos to the command (position reference, velocity feed-forward)."""
-        self.d.ctrl[self.ap] = command.position
-        self.d.ctrl[self.av] = command.velocity
+        ctrl = self._ctrl
+        ctrl[self.ap] = command.position
+        ctrl[self.av] = command.velocity
 
     def end_step(self) -> None:
         """``mj_step2``: integrate."""
@@ -325,16 +354,15 @@ class Plant:
         """One recorded sample; ``ctrl`` the controller's telemetry of its last tick (the command's
         ẋ, Γ of the nearest box, the box estimate, whether it saturated): a
         :class:`~pipeline.controller.controller.Controller` in process."""
-        d, m, sc, rec = self.d, self.m, self.sc, self.rec
+        d, m, rec = self.d, self.m, self.rec
         t = self.t
         k = rec.k
-        ba, bv = sc.box_qadr, sc.box_dadr
-        bpos = d.qpos[ba : ba + 3]
-        bquat = d.qpos[ba + 3 : ba + 7]
-        ee = d.site_xpos[sc.site]
+        box = self.boxes[0]
+        bpos, bquat = box.position, box.orientation
+        ee = self._ee
         rec.t[k] = t
-        rec.q[k] = d.qpos[self.qs]
-        rec.qdot[k] = d.qvel[self.ds]
+        rec.q[k] = self._qpos[self.qs]
+        rec.qdot[k] = self._qvel[self.ds]
         rec.ee[k] = ee
         rec.box_position[k] = bpos
         rec.box_orientation[k] = bquat
@@ -345,30 +373,32 @@ class Plant:
         else:
             rec.box_position_est[k] = bpos
             rec.box_orientation_est[k] = bquat
-        rec.box_linvel[k] = d.qvel[bv : bv + 3]
-        rec.box_angvel[k] = d.xmat[sc.box_body].reshape(3, 3) @ d.qvel[bv + 3 : bv + 6]
+        rec.box_linvel[k] = box.linvel
+        rec.box_angvel[k] = box.xmat @ box.angvel
         out = ctrl.output
         rec.xdot_cmd[k] = out[O_AT.xdot : O_AT.xdot + 3]
         rec.gamma_box[k] = out[O_AT.gamma_box]
+        # the signed distances of every moving geom to every box, capped at 1 m (per link and overall)
         clr = 1.0
-        lc = rec.link_clearance[k]
-        lc[:] = 1.0
+        lc = [1.0] * len(self.link_names)
+        distance, fromto = mujoco.mj_geomDistance, self.fromto
         for b, bx in enumerate(self.boxes):
             self.boxes_position[k, b] = d.xpos[bx.body]
-            for gi, g in enumerate(sc.moving_geoms):
-                dg = mujoco.mj_geomDistance(m, d, int(g), bx.geom, 1.0, self.fromto)
-                li = self.geom_li[gi]
+            bg = bx.geom
+            for g, li in self._pairs:
+                dg = distance(m, d, g, bg, 1.0, fromto)
                 if dg < lc[li]:
                     lc[li] = dg
                 clr = min(clr, dg)
-        np.minimum(self.link_min, lc, out=self.link_min)
+        rec.link_clearance[k] = lc
+        np.minimum(self.link_min, rec.link_clearance[k], out=self.link_min)
         rec.clearance[k] = clr
         self.min_clear = min(self.min_clear, clr)
         rec.contact[k] = self.contact_flag
         rec.saturated[k] = self.sat_flag
         self.contact_flag = False
         self.sat_flag = False
-        tx, ty, tz = (float(v) for v in self.prep.target)
+        tx, ty, tz = self._target
         dev = math.sqrt((ee[0] - tx) ** 2 + (ee[1] - ty) ** 2 + (ee[2] - tz) ** 2)
         if dev > self.max_dev:
             self.max_dev = dev
@@ -384,17 +414,15 @@ class Plant:
         (and, in the reach task, is the flange within the tolerance of the target)?"""
         if self.step < self.min_steps:
             return False
-        d = self.d
         if self.reach and self.dist > self.tol:
             return False
         ends = []
         for bx in self.boxes:
             if self.step < bx.launch_step:
                 return False
-            bpos = d.qpos[bx.qadr : bx.qadr + 2]
-            if (bpos - bx.aim) @ bx.u > self.pass_dist:
+            if (bx.xy - bx.aim) @ bx.u > self.pass_dist:
                 ends.append("passed")
-            elif math.hypot(d.qvel[bx.dadr], d.qvel[bx.dadr + 1]) < 0.02:
+            elif math.hypot(bx.linvel[0], bx.linvel[1]) < 0.02:
                 ends.append("stopped")
             else:
                 return False
@@ -478,20 +506,28 @@ def run_in_process(
 
     ``pace(step)`` before each step (a real-time host waits for the wall clock there; True ends
     the trial early); ``on_step(plant)`` after each step's command (a live view)."""
+    ctrl_every, record_every = plant.ctrl_every, plant.cfg.physics.record_every
+    begin, frame, command, state, apply = (
+        plant.begin_step,
+        ctrl.tracker_frame,
+        ctrl.command,
+        plant.joint_state,
+        plant.apply,
+    )
     for step in range(plant.max_steps + 1):
         if pace is not None and pace(step):
             break
-        for fr in plant.begin_step(step):
-            ctrl.tracker_frame(fr)
-        if plant.control_due():
-            plant.apply(ctrl.command(plant.joint_state()))
+        for fr in begin(step):
+            frame(fr)
+        if step % ctrl_every == 0:  # plant.control_due()
+            apply(command(state()))
             if ctrl.saturated:
                 plant.sat_flag = True
         if on_step is not None:
             on_step(plant)
-        if plant.record_due():
+        if step % record_every == 0:  # plant.record_due()
             plant.record(ctrl)
-        if plant.finished():
+        if step >= plant.min_steps and plant.finished():
             break
         plant.end_step()
 
