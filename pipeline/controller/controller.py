@@ -218,6 +218,14 @@ class Controller:
             self._arm = tuple(arm)
         self._q_lo = np.ascontiguousarray(sc.q_range[:, 0])
         self._q_hi = np.ascontiguousarray(sc.q_range[:, 1])
+        # what the tick reads of its own MjData and Jacobian, as live views when the joints'
+        # addresses are contiguous (else indexed at each tick)
+        self._qpos = self._d.qpos
+        self._flange = self._d.site_xpos[self._site]
+        self._Jq = self._J[:, self._ds] if isinstance(self._ds, slice) else None
+        self._qk = self._qpos[self._qs] if isinstance(self._qs, slice) else None
+        self._qdot = self.output[O_AT.qdot : O_AT.qdot + 7]
+        self._steps = tuple(zip(self._tracked, self._ground, strict=True))
         self.q_ref: np.ndarray | None = None
         self.ticks = 0
         self.saturated_ticks = 0
@@ -336,11 +344,12 @@ class Controller:
         """The tick at time ``t`` [s] and joint positions ``q`` (7,): returns ``q̇`` (a view of
         :attr:`output`) and advances :attr:`q_ref` (initialised to ``q`` on the first tick)."""
         m, d = self._m, self._d
-        d.qpos[self._qs] = q
+        self._qpos[self._qs] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
-        for k, tr in enumerate(self._tracked):
-            self.estimates[k] = self._estimate(t, tr, self._ground[k])
+        est = self.estimates
+        for k, (tr, ground) in enumerate(self._steps):
+            est[k] = self._estimate(t, tr, ground)
         mujoco.mj_jacSite(m, d, self._J, None, self._site)
         for c in range(self._Xc.shape[0]):
             b = self._pts[c]
@@ -348,14 +357,15 @@ class Controller:
             mujoco.mj_jacBody(m, d, self._Jtmp, None, b)
             self._Jc[c] = self._Jtmp[:, self._ds]
         out = self.output
-        x, J, qk = d.site_xpos[self._site], self._J[:, self._ds], d.qpos[self._qs]
+        J = self._J[:, self._ds] if self._Jq is None else self._Jq
+        qk = self._qpos[self._qs] if self._qk is None else self._qk
         if self._whole_arm:
-            arm_tick(x, J, qk, self._buffers, self._arm)
+            arm_tick(self._flange, J, qk, self._buffers, self._arm)
             if self.arm_info[WI_SLACK] > 1e-9:
                 self.relaxed_ticks += 1
         else:
-            boxes_tick(x, J, qk, self._buffers)
-        qdot = out[O_AT.qdot : O_AT.qdot + 7]
+            boxes_tick(self._flange, J, qk, self._buffers)
+        qdot = self._qdot
         self.saturated = bool(out[O_AT.ratio] > 1.0)
         if self.saturated:
             self.saturated_ticks += 1

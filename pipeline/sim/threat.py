@@ -228,6 +228,13 @@ class _Sweep:
         self.d = mujoco.MjData(m)
         self.dt = 0.0
         self.fromto = np.zeros(6)
+        self._moving = [int(g) for g in moving]
+        # the objects' poses (7 qpos entries each) in one index
+        self._pose_index = np.array([np.arange(a, a + 7) for a in qadrs], dtype=np.int64).reshape(
+            len(qadrs), 7
+        )
+        if static:  # the one posture, set once (nothing else writes this MjData's arm)
+            self.d.qpos[sc.qadr] = q_rec[0]
         self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
         self.pt = np.zeros(3)
         self.first: float | None = None
@@ -245,22 +252,23 @@ class _Sweep:
     def at(self, s: int, b: int, gaps: np.ndarray) -> float:
         """Smallest signed distance [m] at step ``s`` of object ``b`` to the moving geoms whose
         pre-filter gap ``gaps`` (G,) is within the cut."""
-        m, d, sc = self.m, self.d, self.sc
-        d.qpos[sc.qadr] = self._posture(s)
-        for bb, a in enumerate(self.qadrs):
-            d.qpos[a : a + 7] = self.poses[s, bb]
+        m, d = self.m, self.d
+        if not self.static:
+            d.qpos[self.sc.qadr] = self._posture(s)
+        d.qpos[self._pose_index] = self.poses[s]
         mujoco.mj_kinematics(m, d)
         low = math.inf
-        for gi in np.flatnonzero(gaps <= self.cut):
-            g = int(self.moving[gi])
-            dist = mujoco.mj_geomDistance(m, d, g, self.geoms[b], self.cut + 0.05, self.fromto)
+        geom, distmax, fromto, moving = self.geoms[b], self.cut + 0.05, self.fromto, self._moving
+        t = s * self.dt
+        for gi in np.flatnonzero(gaps <= self.cut).tolist():
+            g = moving[gi]
+            dist = mujoco.mj_geomDistance(m, d, g, geom, distmax, fromto)
             low = min(low, dist)
-            t = s * self.dt
             if dist <= self.margin and (self.first is None or t < self.first):
                 self.first = float(t)
             if dist < self.best:
                 self.best, self.geom, self.k, self.b = float(dist), g, s, b
-                self.pt = self.fromto[:3].copy()
+                self.pt = fromto[:3].copy()
         return low
 
     def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
@@ -275,15 +283,16 @@ class _Sweep:
         every = self.every
         vel = np.linalg.norm(np.diff(self.poses[:, b, :3], axis=0), axis=1) / dt
         v_max = (float(np.max(vel)) if vel.size else 0.0) + 2.0
-        coarse = near[idx[near] % every == 0]
-        fine: set[int] = set()
-        for j in coarse:
-            if self.at(int(idx[j]), b, gap[j]) <= self.margin + v_max * every * dt:
-                s0 = int(idx[j])
-                fine.update(range(s0 - every + 1, s0 + every))
-        row = {int(v): jj for jj, v in enumerate(idx)}
-        for s in sorted(fine & (set(int(v) for v in idx[near]) - set(int(v) for v in idx[coarse]))):
-            self.at(s, b, gap[row[s]])
+        on_grid = idx[near] % every == 0
+        reach = self.margin + v_max * every * dt
+        fine = np.zeros(self.poses.shape[0] + every, dtype=bool)  # the steps within a sample of a close one
+        for j in near[on_grid].tolist():
+            s0 = int(idx[j])
+            if self.at(s0, b, gap[j]) <= reach:
+                fine[max(s0 - every + 1, 0) : s0 + every] = True
+        between = near[~on_grid]
+        for j in between[fine[idx[between]]].tolist():  # in step order (idx increases)
+            self.at(int(idx[j]), b, gap[j])
 
 
 def assess_threat(
