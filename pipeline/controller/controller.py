@@ -124,7 +124,7 @@ class RestDetector:
         self.at_rest = False
         if t[-1] - t[0] < self.min_span:
             return False
-        if float(np.max(np.abs(p[-1] - p[0]))) > 2.0 * self.tolerance:  # moving: the cheap test first
+        if max(map(abs, (p[-1] - p[0]).tolist())) > 2.0 * self.tolerance:  # moving: the cheap test first
             return False
         P = np.array(p)
         if float(np.max(np.linalg.norm(P - P.mean(axis=0), axis=1))) > self.tolerance:

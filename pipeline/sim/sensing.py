@@ -96,6 +96,7 @@ class PoseSensor:
         self.rng = rng
         self.t_start = float(t_start)
         self.k = 0
+        self._due = self.t_start + self.k * self.period  # the next capture instant
         self.last_arrival = -math.inf
         self.queue: deque[Measurement] = deque()
 
@@ -115,6 +116,7 @@ class PoseSensor:
 
     def _capture(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> None:
         self.k = math.floor((t + 1e-9 - self.t_start) / self.period) + 1
+        self._due = self.t_start + self.k * self.period
         noise = self.rng.normal(0.0, 1.0, 7)
         if self.dropout > 0 and self.rng.random() < self.dropout:
             return
@@ -127,13 +129,15 @@ class PoseSensor:
 
     def observe(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> list[Measurement]:
         """Capture when due; return the frames that have arrived by ``t`` (oldest first)."""
-        if t + 1e-9 >= self.t_start + self.k * self.period:
+        now = t + 1e-9
+        if now >= self._due:
             self._capture(t, position, quaternion)
-        if not self.queue or self.queue[0].t_arrival > t + 1e-9:
+        queue = self.queue
+        if not queue or queue[0].t_arrival > now:
             return []
         out = []
-        while self.queue and self.queue[0].t_arrival <= t + 1e-9:
-            out.append(self.queue.popleft())
+        while queue and queue[0].t_arrival <= now:
+            out.append(queue.popleft())
         return out
 
     def pending(self) -> list[Measurement]:
