@@ -50,6 +50,17 @@ _P_INDEX = TickBuffers._fields.index("P")
 FAR_AWAY = (10.0, 10.0, 0.0)
 
 
+def compiled_entry(kernel: Any, *args: Any) -> Any:
+    """The machine code numba compiled of dispatcher ``kernel`` for the types of ``args``, called
+    directly: the same code without numba's per-call type dispatch (which resolves a tuple of
+    arrays in Python, about 1 µs a call); ``kernel`` itself when it has no such overload (yet)."""
+    try:
+        sig = tuple(kernel.typeof_pyval(a) for a in args)
+        return kernel.overloads[sig].entry_point
+    except (AttributeError, KeyError, TypeError):
+        return kernel
+
+
 def chain_index(adr: np.ndarray) -> slice | np.ndarray:
     """A slice for contiguous addresses (faster indexing), else the addresses."""
     return slice(int(adr[0]), int(adr[0]) + len(adr)) if np.all(np.diff(adr) == 1) else adr
@@ -226,6 +237,7 @@ class Controller:
         self._qk = self._qpos[self._qs] if isinstance(self._qs, slice) else None
         self._qdot = self.output[O_AT.qdot : O_AT.qdot + 7]
         self._steps = tuple(zip(self._tracked, self._ground, strict=True))
+        self._kernel: Any = None  # the tick's compiled code (compiled_entry), found at the first tick
         self.q_ref: np.ndarray | None = None
         self.ticks = 0
         self.saturated_ticks = 0
@@ -359,12 +371,20 @@ class Controller:
         out = self.output
         J = self._J[:, self._ds] if self._Jq is None else self._Jq
         qk = self._qpos[self._qs] if self._qk is None else self._qk
+        kernel = self._kernel
         if self._whole_arm:
-            arm_tick(self._flange, J, qk, self._buffers, self._arm)
+            if kernel is None:  # the first tick through numba's dispatch (compiles or loads the kernel)
+                arm_tick(self._flange, J, qk, self._buffers, self._arm)
+                self._kernel = compiled_entry(arm_tick, self._flange, J, qk, self._buffers, self._arm)
+            else:
+                kernel(self._flange, J, qk, self._buffers, self._arm)
             if self.arm_info[WI_SLACK] > 1e-9:
                 self.relaxed_ticks += 1
-        else:
+        elif kernel is None:
             boxes_tick(self._flange, J, qk, self._buffers)
+            self._kernel = compiled_entry(boxes_tick, self._flange, J, qk, self._buffers)
+        else:
+            kernel(self._flange, J, qk, self._buffers)
         qdot = self._qdot
         self.saturated = bool(out[O_AT.ratio] > 1.0)
         if self.saturated:

@@ -260,7 +260,7 @@ class _Sweep:
         low = math.inf
         geom, distmax, fromto, moving = self.geoms[b], self.cut + 0.05, self.fromto, self._moving
         t = s * self.dt
-        for gi in np.flatnonzero(gaps <= self.cut).tolist():
+        for gi in (gaps <= self.cut).nonzero()[0].tolist():
             g = moving[gi]
             dist = mujoco.mj_geomDistance(m, d, g, geom, distmax, fromto)
             low = min(low, dist)
