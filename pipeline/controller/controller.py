@@ -50,6 +50,17 @@ _P_INDEX = TickBuffers._fields.index("P")
 FAR_AWAY = (10.0, 10.0, 0.0)
 
 
+def compiled_entry(kernel: Any, *args: Any) -> Any:
+    """The machine code numba compiled of dispatcher ``kernel`` for the types of ``args``, called
+    directly: the same code without numba's per-call type dispatch (which resolves a tuple of
+    arrays in Python, about 1 µs a call); ``kernel`` itself when it has no such overload (yet)."""
+    try:
+        sig = tuple(kernel.typeof_pyval(a) for a in args)
+        return kernel.overloads[sig].entry_point
+    except (AttributeError, KeyError, TypeError):
+        return kernel
+
+
 def chain_index(adr: np.ndarray) -> slice | np.ndarray:
     """A slice for contiguous addresses (faster indexing), else the addresses."""
     return slice(int(adr[0]), int(adr[0]) + len(adr)) if np.all(np.diff(adr) == 1) else adr
@@ -124,7 +135,7 @@ class RestDetector:
         self.at_rest = False
         if t[-1] - t[0] < self.min_span:
             return False
-        if float(np.max(np.abs(p[-1] - p[0]))) > 2.0 * self.tolerance:  # moving: the cheap test first
+        if max(map(abs, (p[-1] - p[0]).tolist())) > 2.0 * self.tolerance:  # moving: the cheap test first
             return False
         P = np.array(p)
         if float(np.max(np.linalg.norm(P - P.mean(axis=0), axis=1))) > self.tolerance:
@@ -220,6 +231,15 @@ class Controller:
             self._arm = tuple(arm)
         self._q_lo = np.ascontiguousarray(sc.q_range[:, 0])
         self._q_hi = np.ascontiguousarray(sc.q_range[:, 1])
+        # what the tick reads of its own MjData and Jacobian, as live views when the joints'
+        # addresses are contiguous (else indexed at each tick)
+        self._qpos = self._d.qpos
+        self._flange = self._d.site_xpos[self._site]
+        self._Jq = self._J[:, self._ds] if isinstance(self._ds, slice) else None
+        self._qk = self._qpos[self._qs] if isinstance(self._qs, slice) else None
+        self._qdot = self.output[O_AT.qdot : O_AT.qdot + 7]
+        self._steps = tuple(zip(self._tracked, self._ground, strict=True))
+        self._kernel: Any = None  # the tick's compiled code (compiled_entry), found at the first tick
         self.q_ref: np.ndarray | None = None
         self.ticks = 0
         self.saturated_ticks = 0
@@ -352,11 +372,12 @@ class Controller:
         """The tick at time ``t`` [s] and joint positions ``q`` (7,): returns ``q̇`` (a view of
         :attr:`output`) and advances :attr:`q_ref` (initialised to ``q`` on the first tick)."""
         m, d = self._m, self._d
-        d.qpos[self._qs] = q
+        self._qpos[self._qs] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
-        for k, tr in enumerate(self._tracked):
-            self.estimates[k] = self._estimate(t, tr, self._ground[k])
+        est = self.estimates
+        for k, (tr, ground) in enumerate(self._steps):
+            est[k] = self._estimate(t, tr, ground)
         mujoco.mj_jacSite(m, d, self._J, None, self._site)
         for c in range(self._Xc.shape[0]):
             b = self._pts[c]
@@ -364,14 +385,23 @@ class Controller:
             mujoco.mj_jacBody(m, d, self._Jtmp, None, b)
             self._Jc[c] = self._Jtmp[:, self._ds]
         out = self.output
-        x, J, qk = d.site_xpos[self._site], self._J[:, self._ds], d.qpos[self._qs]
+        J = self._J[:, self._ds] if self._Jq is None else self._Jq
+        qk = self._qpos[self._qs] if self._qk is None else self._qk
+        kernel = self._kernel
         if self._whole_arm:
-            arm_tick(x, J, qk, self._buffers, self._arm)
+            if kernel is None:  # the first tick through numba's dispatch (compiles or loads the kernel)
+                arm_tick(self._flange, J, qk, self._buffers, self._arm)
+                self._kernel = compiled_entry(arm_tick, self._flange, J, qk, self._buffers, self._arm)
+            else:
+                kernel(self._flange, J, qk, self._buffers, self._arm)
             if self.arm_info[WI_SLACK] > 1e-9:
                 self.relaxed_ticks += 1
+        elif kernel is None:
+            boxes_tick(self._flange, J, qk, self._buffers)
+            self._kernel = compiled_entry(boxes_tick, self._flange, J, qk, self._buffers)
         else:
-            boxes_tick(x, J, qk, self._buffers)
-        qdot = out[O_AT.qdot : O_AT.qdot + 7]
+            kernel(self._flange, J, qk, self._buffers)
+        qdot = self._qdot
         self.saturated = bool(out[O_AT.ratio] > 1.0)
         if self.saturated:
             self.saturated_ticks += 1
