@@ -224,14 +224,13 @@ def soak(
             drv.got.wait(0.01)
             if time.monotonic() > t_disc:
                 raise DataError(f"bench soak: no command from the node over {kind} within 30 s")
-        time.sleep(0.05)
-        drv.base = base = 1.0 + (warm + 1) * PERIOD
+        drv.base = base = 1.0 + (warm + 1) * PERIOD  # on at once: a pause would trip state_timeout
         lateness = np.zeros(n)
         frames = _Frames(base, target, z_box)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(5e-5)  # the spin below must not keep the command callback waiting
         try:
-            t0 = time.perf_counter() + 0.05
+            t0 = time.perf_counter() + PERIOD
             next_say = 0
             for k in range(n):
                 lateness[k] = wait_until(t0 + k * PERIOD)
