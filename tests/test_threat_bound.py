@@ -130,3 +130,32 @@ def test_a_throw_through_the_base_column_is_ruled_out() -> None:
     link, margin, need = margins["link1"]
     assert link == "link1" and need == NEED_CAP and margin < 0
     assert margins["link4"][0] != "link1" and margins["link4"][1] > 0, margins
+
+
+def test_the_bound_uses_the_controllers_acceleration_limit_when_it_has_one() -> None:
+    """A controller limited to 2 rad/s² needs longer than the default assumption (1500 deg/s²) to
+    move the upper arm out of the same throw."""
+    import dataclasses
+
+    from pipeline.sim.campaign import sample_trials
+    from pipeline.sim.threat import assess_threat
+
+    base = load_inputs(preset="thrown")
+    needs = []
+    for accel in (0.0, 2.0):
+        cfg = dataclasses.replace(
+            base.config, control=dataclasses.replace(base.config.control, accel_limit=accel)
+        )
+        ctx = dataclasses.replace(base, config=cfg)
+        prep = prepare(ctx, ball=True)
+        spec = sample_trials(cfg, 1, 0, preset="thrown")[0]
+        dt = prep.scene.model.opt.timestep
+        d = _kin(prep, np.asarray(prep.q_home, float))
+        c = d.geom_xpos[_link_geom(prep, "link4")].copy()
+        t = np.arange(0.0, 0.6, dt)
+        poses = np.zeros((len(t), 1, 7))
+        poses[:, 0, 0], poses[:, 0, 1], poses[:, 0, 2], poses[:, 0, 3] = c[0], c[1] - 1.5 + 5.0 * t, c[2], 1.0
+        res = assess_threat(prep, ctx, spec, poses, np.zeros(1), dt, 4 * dt, ("box",))
+        assert res.threatened and res.need is not None
+        needs.append(res.need)
+    assert needs[1] > needs[0] * 1.5, needs

@@ -194,7 +194,8 @@ class ThreatConfig:
     """The counterfactual threat and the physical limit of a dodge (:mod:`pipeline.sim.threat`):
     ``margin`` [m] the nominal arm counts as hit when a moving link comes this close to an object
     (0: contact); ``joint_accel_deg`` [deg/s²] the joint acceleration bound of the limit's
-    stopping-time bound (every joint)."""
+    stopping-time bound (every joint) when the controller has none (``[control] accel_limit`` =
+    0); with one, the bound uses the controller's limit."""
 
     margin: float = bounded(0.0, ge=0, le=0.2, unit="m")
     joint_accel_deg: float = bounded(1500.0, gt=0, finite=True, unit="deg/s²")

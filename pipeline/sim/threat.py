@@ -19,7 +19,8 @@ latency). With the link point's speed bounded by ``V = max_s |Σ_i J_i (q̇max_i
 and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vectors ``s ∈ {−1, 1}⁷``
 (the exact largest point speed over the box of joint rates: the farthest vertex of its zonotope;
 ``J_i`` the columns of the point's position Jacobian at the nominal posture; ``q̈max`` =
-``[threat] joint_accel_deg``), the time it needs is at least
+``[control] accel_limit`` when the controller has one, else ``[threat] joint_accel_deg``), the
+time it needs is at least
 ``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
 ``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
 when it is ≥ 0. Every link the nominal arm pushes into an object must get out (each at its own
@@ -400,14 +401,14 @@ def assess_threat(
         return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
     # every link the nominal arm pushes into an object must get out: the tightest one binds
     qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
+    # the arm's acceleration limit: the controller's own where it has one, else [threat]'s assumption
+    accel = cfg.control.accel_limit if cfg.control.accel_limit > 0 else math.radians(tc.joint_accel_deg)
     bound: tuple[float, float, float, float, float, int] | None = None  # margin, need, had, depth, t, body
     for body, (dist, geom, step, b, pt) in sw.per_body.items():
         depth = max(tc.margin - dist, 0.0)
         t_deep = float(t_steps[step])
         kr = int(rec_of_step[step])
-        need = limit_bound(
-            sc, q_rec[kr], qd_rec[kr], pt, body, depth, qdmax, math.radians(tc.joint_accel_deg), geom
-        )
+        need = limit_bound(sc, q_rec[kr], qd_rec[kr], pt, body, depth, qdmax, accel, geom)
         had = t_deep - (float(launch[b]) + cfg.sensing.latency)
         if bound is None or had - need < bound[0]:
             bound = (had - need, need, had, depth, t_deep, body)
