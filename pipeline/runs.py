@@ -43,6 +43,7 @@ from pipeline.artifacts import (
     save_npz,
 )
 from pipeline.avoidance.modes import AvoidanceMode
+from pipeline.config import to_dict
 from pipeline.errors import DataError
 from pipeline.stats import wilson_interval
 
@@ -603,6 +604,15 @@ class RunHeader:
             if k not in out and k in old_digests and old_digests[k] != d
         ]
         return out
+
+
+def config_defaults(config: Any) -> dict[str, Any] | None:
+    """The defaults of ``config``'s class as plain data (:attr:`RunHeader.config_defaults`); None
+    when the class has none (a required field)."""
+    try:
+        return dict(to_dict(type(config)()))
+    except TypeError:
+        return None
 
 
 def _with_defaults(old: Mapping[str, Any], defaults: Mapping[str, Any]) -> dict[str, Any]:

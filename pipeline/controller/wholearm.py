@@ -1281,9 +1281,8 @@ def wholearm_qdot(
     J_ee (3, n) the flange's position Jacobian; xanchor, xaxis (njnt, 3), xpos (nbody, 3), xmat
     (nbody, 9): MuJoCo's ``data`` arrays after ``mj_kinematics`` (world frame); jnt (n,) int64 joint
     ids; spheres (S, 6), links (L, 2): :class:`ArmSpheres`; rows (K, 38) packed obstacles (pose and
-    twist of this tick; K may be 0); P: :func:`pack_wholearm`. qdot (n,) [rad/s]: in, the last
-    tick's joint rates (read only with ``accel_step`` > 0: the acceleration window); out, this
-    tick's; info
+    twist of this tick; K may be 0); P: :func:`pack_wholearm`. qdot (n,) [rad/s]: in the last
+    tick's rates (read with ``accel_step`` > 0), out this tick's; info
     (WI_LEN,): QP status (:mod:`pipeline.controller.qp`), barrier rows, rows skipped (q̇ cannot change
     them), slack t [m/s], QP iterations, min Γ_r over links and obstacles, its link and obstacle,
     task error |J_ee q̇ − ẋ_d| [m/s], 1 if a speed or position bound is active; link_gamma (K, L)

@@ -25,7 +25,7 @@ import numpy as np
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import to_dict
 from pipeline.errors import ConfigError
-from pipeline.runs import RunFolder, RunHeader, aggregate
+from pipeline.runs import RunFolder, RunHeader, aggregate, config_defaults
 from pipeline.sim.backends import Backend, LocalBackend, make_backend, run_trials
 from pipeline.sim.config import DodgeConfig
 from pipeline.sim.reach import sample_reach
@@ -249,7 +249,7 @@ def run_campaign(
             seed=specs[0].seed if specs else None,
             trials=len(specs),
             config=to_dict(context.config),
-            config_defaults=to_dict(DodgeConfig()),
+            config_defaults=config_defaults(context.config),
             inputs={"model": context.model_name, "shape": context.shape_name, "robot": robot},
             params=dict(run_info or {}),
         )

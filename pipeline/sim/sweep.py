@@ -34,9 +34,8 @@ from pipeline.artifacts import make_header, remove_stale_temps, save_json
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import to_dict
 from pipeline.errors import ConfigError
-from pipeline.runs import Aggregate, RunFolder, RunHeader, aggregate
+from pipeline.runs import Aggregate, RunFolder, RunHeader, aggregate, config_defaults
 from pipeline.sim.backends import Backend, Job, Outcome, TrialError, failure_summary, make_backend
-from pipeline.sim.config import DodgeConfig
 from pipeline.sim.grid import Axis, Cell, make_cells, parse_grid
 from pipeline.sim.sweep_folder import (
     ENVELOPE_THRESHOLD,
@@ -153,7 +152,7 @@ def _plan(
                     seed=seed,
                     trials=n,
                     config=to_dict(cell.config),
-                    config_defaults=to_dict(DodgeConfig()),
+                    config_defaults=config_defaults(cell.config),
                     inputs=inputs,
                     params={"sweep_cell": cell.id, "cell": cell.values},
                     scene=scene,
