@@ -13,7 +13,7 @@ settings (recordings of the notable trials) and with ``--no-record``, and a 20-t
 
 - ``default / --no-record`` wall time (goal <= 1.2: recordings must not dominate a campaign);
 - the steady-state time per trial and worker, ``(wall_N - wall_20) * workers / (N - 20)`` (start-up
-  cancels out), against the bare ``mj_step`` physics of one trial (goal <= 2).
+  cancels out), against the bare ``mj_step`` physics of one trial (goal <= 2.5).
 
 Every figure comes with the load average at the time (a shared machine swings the wall times).
 """
@@ -42,7 +42,7 @@ GOAL_S = 6.0
 #: Goals of the throughput variant: default settings over ``--no-record``; steady-state time
 #: per trial and worker over bare ``mj_step`` physics.
 GOAL_RECORD_RATIO = 1.2
-GOAL_BARE_RATIO = 2.0
+GOAL_BARE_RATIO = 2.5  # issue 19: the interface cheap enough to be the only path
 #: Trials of the short campaign whose wall time the throughput variant subtracts.
 SHORT = 20
 
@@ -175,7 +175,7 @@ def _throughput(out: Path | None, n: int, progress: Callable[[int, int, str], No
         f"  steady state: ({walls['no_record']:.2f} s - {walls['short']:.2f} s for {SHORT} trials) x {workers} workers "
         f"/ {n - SHORT} trials = {1000 * per_trial:.1f} ms per trial and worker",
         f"  bare mj_step physics of one trial (one core): {1000 * bare_trial:.1f} ms "
-        f"-> {per_trial / bare_trial:.1f} x bare physics; goal <= {GOAL_BARE_RATIO:.0f}",
+        f"-> {per_trial / bare_trial:.1f} x bare physics; goal <= {GOAL_BARE_RATIO:g}",
     ]
     return _finish(out, {"trials": n}, figs, lines)
 
