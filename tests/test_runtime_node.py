@@ -645,7 +645,7 @@ def _raw_pose(stamp, p, xyzw) -> bytes:
     return bytes(STOCK.serialize_cdr(msg, "geometry_msgs/msg/PoseStamped"))
 
 
-def test_a_stale_joint_state_is_dropped_not_answered(rig):
+def test_a_stale_joint_state_is_dropped_not_answered(rig, caplog):
     """A joint state whose source timestamp is older than ``max_state_age`` when its callback runs
     (a node that fell behind) is dropped as ``stale``; one without a source timestamp, or fresh,
     is answered; ``max_state_age = 0`` answers everything."""
@@ -660,8 +660,12 @@ def test_a_stale_joint_state_is_dropped_not_answered(rig):
         node._on_state(Received(payload, time.monotonic(), m.JOINT_STATE, m.type_hash(m.JOINT_STATE), src, 1))
 
     t = rig.t
-    deliver(rig.node, t + DT, 0.5)  # half a second in a queue
-    assert len(rig.commands) == n and rig.node.drops["stale"] == 1
+    with caplog.at_level(logging.WARNING, logger="pipeline.runtime.node"):
+        deliver(rig.node, t + DT, 0.5)  # half a second in a queue
+        deliver(rig.node, t + 1.5 * DT, 0.5)
+    assert len(rig.commands) == n and rig.node.drops["stale"] == 2
+    warned = [r.getMessage() for r in caplog.records if "stale" in r.getMessage()]
+    assert len(warned) == 1 and "synchronise the clocks" in warned[0]  # said once, not per state
     deliver(rig.node, t + 2 * DT, 0.001)
     deliver(rig.node, t + 3 * DT, None)
     assert len(rig.commands) == n + 2

@@ -383,6 +383,7 @@ class Node:
         self._pending: list[tuple[float, float]] = []  # (capture stamp, arrival) not yet used
         self._suspect: list[float] = []  # refused joint-state stamps that may confirm a clock jump
         self._stop_requested = False
+        self._stale_warned = False
         self._at_rest = threading.Event()
         self._closed = False
 
@@ -483,7 +484,19 @@ class Node:
         age_max = self.config.max_state_age
         if age_max <= 0.0 or rx.source_timestamp is None:
             return False
-        return time.time() - rx.source_timestamp * 1e-9 > age_max
+        age = time.time() - rx.source_timestamp * 1e-9
+        if age <= age_max:
+            return False
+        if not self._stale_warned:  # once: a driver on a host whose clock is off drops everything
+            self._stale_warned = True
+            log.warning(
+                "a joint state arrived %.3f s after its source timestamp (max_state_age %.3f s): dropped as "
+                "stale; if the robot driver runs on another host, synchronise the clocks (chrony, PTP) "
+                "or set [node] max_state_age = 0",
+                age,
+                age_max,
+            )
+        return True
 
     def _gate(self, stamp: float) -> str | None:
         """Why a joint state of ``stamp`` is refused (None: accepted).
