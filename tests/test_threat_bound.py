@@ -102,14 +102,16 @@ def test_dropping_a_joint_never_shortens_the_bound(arm) -> None:  # type: ignore
         assert limit_bound(*args, geom=g) >= limit_bound(*args) - 1e-12
 
 
-def test_a_throw_through_the_base_column_is_ruled_out() -> None:
-    """A ball flying through the base column (and nothing else at first): the counterfactual calls
-    it a threat and the physical limit rules the dodge out, the column being movable by no joint;
-    the same ball a little higher, through the upper arm, stays feasible."""
+@pytest.mark.parametrize("robot", [None, "panda"])
+def test_a_throw_through_the_base_column_is_ruled_out(robot: str | None) -> None:
+    """A ball flying through the base column: the counterfactual calls it a threat and the
+    physical limit rules the dodge out, the column being movable by no joint (on the panda also
+    when the link's other geom, an offset housing joint 1 can swing, is hit as well: every
+    penetrating geom must get out); the same ball through the upper arm stays feasible."""
     from pipeline.sim.campaign import sample_trials
     from pipeline.sim.threat import assess_threat
 
-    ctx = load_inputs(preset="thrown")
+    ctx = load_inputs(preset="thrown", robot=robot)
     prep = prepare(ctx, ball=True)
     spec = sample_trials(ctx.config, 1, 0, preset="thrown")[0]
     dt = prep.scene.model.opt.timestep

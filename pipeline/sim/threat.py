@@ -23,9 +23,9 @@ and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vect
 time it needs is at least
 ``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
 ``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
-when it is ≥ 0. Every link the nominal arm pushes into an object must get out (each at its own
-deepest penetration, the joints at their limits for it alone): the trial's margin is the smallest
-of the links', and that link is the one reported. A joint whose rotation maps the link's geom onto itself does not move the geom at
+when it is ≥ 0. Every link geom the nominal arm pushes into an object must get out (each at its
+own deepest penetration, the joints at their limits for it alone): the trial's margin is the
+smallest of these, and that geom's link is the one reported. A joint whose rotation maps the link's geom onto itself does not move the geom at
 all, however fast its points go (:func:`own_roll_joint`: the base column about joint 1, the LWR's
 and iiwa's roll links 3, 5, 7 about their own joints, a sphere about an axis through its centre):
 its column is dropped from ``J`` (exact in every posture, that joint's axis being fixed in the
@@ -283,8 +283,9 @@ class _Sweep:
             self.d.qpos[sc.qadr] = q_rec[0]
         self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
         self.pt = np.zeros(3)
-        #: per link body, its deepest point: (signed distance, geom, step, object, point on the link)
-        self.per_body: dict[int, tuple[float, int, int, int, np.ndarray]] = {}
+        #: per moving geom that the nominal arm pushes into an object, its deepest point:
+        #: (signed distance, geom, step, object, point on the link)
+        self.per_geom: dict[int, tuple[float, int, int, int, np.ndarray]] = {}
         self.first: float | None = None
 
     def _posture(self, s: int) -> np.ndarray:
@@ -317,9 +318,8 @@ class _Sweep:
             if dist < self.best:
                 self.best, self.geom, self.k, self.b = float(dist), g, s, b
                 self.pt = fromto[:3].copy()
-            body = int(m.geom_bodyid[g])
-            if dist <= self.margin and dist < self.per_body.get(body, (math.inf,))[0]:
-                self.per_body[body] = (float(dist), g, s, b, fromto[:3].copy())
+            if dist <= self.margin and dist < self.per_geom.get(g, (math.inf,))[0]:
+                self.per_geom[g] = (float(dist), g, s, b, fromto[:3].copy())
         return low
 
     def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
@@ -397,14 +397,16 @@ def assess_threat(
         gap = np.linalg.norm(poses[idx, b, None, :3] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
         sw.object(b, idx, gap - move, dt)
     best, first_hit = sw.best, sw.first
-    if first_hit is None or sw.geom < 0 or not sw.per_body:
+    if first_hit is None or sw.geom < 0 or not sw.per_geom:
         return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
-    # every link the nominal arm pushes into an object must get out: the tightest one binds
+    # every geom the nominal arm pushes into an object must get out (a link of two geoms: both);
+    # the tightest one binds
     qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
     # the arm's acceleration limit: the controller's own where it has one, else [threat]'s assumption
     accel = cfg.control.accel_limit if cfg.control.accel_limit > 0 else math.radians(tc.joint_accel_deg)
     bound: tuple[float, float, float, float, float, int] | None = None  # margin, need, had, depth, t, body
-    for body, (dist, geom, step, b, pt) in sw.per_body.items():
+    for dist, geom, step, b, pt in sw.per_geom.values():
+        body = int(m.geom_bodyid[geom])
         depth = max(tc.margin - dist, 0.0)
         t_deep = float(t_steps[step])
         kr = int(rec_of_step[step])
