@@ -27,9 +27,7 @@ a shared 2-core box prints its load beside them.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
-import queue
 import sys
 import threading
 import time
@@ -46,7 +44,8 @@ from pipeline.errors import ConfigError, DataError
 from pipeline.runtime import messages
 from pipeline.runtime.node import TOPIC_COMMAND, TOPIC_STATE, obstacle_topic
 from pipeline.runtime.pacing import reset_scheduling, set_scheduling, wait_until
-from pipeline.runtime.transport import Received, free_port, open_transport
+from pipeline.runtime.transport import Received, open_transport
+from pipeline.sil.campaign import latency_summary, loopback_endpoints, node_process
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.trial import build_controller, prepare
 
@@ -65,20 +64,6 @@ GOALS = {
     "compute_us_p99": 50.0,
     "capture_to_command_ms_p99": 2.0,
 }
-
-
-def _node_process(
-    kind: str, opts: dict[str, Any], priority: int | None, ready: Any, stop: Any, result: Any
-) -> None:
-    from pipeline.sil.host import serve_node
-
-    if priority is not None:
-        set_scheduling(priority)  # before the transport's threads start: they inherit it
-    ctx = load_inputs()
-    summary = serve_node(
-        ctx, AvoidanceMode.DYNAMIC, {"kind": kind, **opts}, ready=ready.put, stop=stop, signals=False
-    )
-    result.put(summary)
 
 
 def box_position(t: float, centre: np.ndarray, z: float) -> np.ndarray:
@@ -109,18 +94,6 @@ class _Frames:
         return out
 
 
-def _stats(v: np.ndarray, scale: float) -> dict[str, float]:
-    if v.size == 0:
-        return {"n": 0}
-    v = v * scale
-    return {
-        "n": int(v.size),
-        "p50": float(np.percentile(v, 50)),
-        "p99": float(np.percentile(v, 99)),
-        "max": float(v.max()),
-    }
-
-
 class _Driver:
     """The robot driver and the tracker of the soak (module docstring), on one transport."""
 
@@ -130,6 +103,7 @@ class _Driver:
         self.v = np.zeros_like(q0)
         self.sent = np.full(n, np.nan)  # perf_counter of each state's publish
         self.answered = np.full(n, np.nan)  # ... of its command's arrival
+        self.lateness = np.zeros(n)  # [s] how late each state's send woke (the driver's own jitter)
         self.states: list[np.ndarray] = []  # the positions sent (the in-process replay)
         self.lock = threading.Lock()
         self.bad = 0
@@ -168,6 +142,42 @@ class _Driver:
         self.pose.publish(messages.encode_tracker_frame(fr))
 
 
+def _drive(drv: _Driver, n: int, kind: str, target: np.ndarray, z_box: float, say: Progress | None) -> float:
+    """Discovery, then ``n`` joint states at 1 kHz with the tracker's frames in between; returns the
+    run's first stamp [s] (the robot clock)."""
+    # discovery: states every 10 ms (with frames) until the node answers; the run's robot
+    # clock goes on from there (no stamp jump for the node's clock watchdog)
+    t_disc = time.monotonic() + 30.0
+    warm = 0
+    while not drv.got.is_set():
+        stamp = 1.0 + warm * PERIOD  # the robot clock from 1 s: frames captured before stay positive
+        drv.state(-1, stamp)  # a state first: a frame ahead of every joint state counts as future
+        drv.frame(stamp - TRACKER_LATENCY, box_position(stamp - TRACKER_LATENCY, target, z_box))
+        warm += 1
+        drv.got.wait(0.01)
+        if time.monotonic() > t_disc:
+            raise DataError(f"bench soak: no command from the node over {kind} within 30 s")
+    drv.base = base = 1.0 + (warm + 1) * PERIOD  # on at once: a pause would trip state_timeout
+    frames = _Frames(base, target, z_box)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(5e-5)  # the spin below must not keep the command callback waiting
+    try:
+        t0 = time.perf_counter() + PERIOD
+        next_say = 0
+        for k in range(n):
+            drv.lateness[k] = wait_until(t0 + k * PERIOD)
+            for tc, pos in frames.due(k):
+                drv.frame(tc, pos)
+            drv.state(k, base + k * PERIOD)
+            if say is not None and k >= next_say:
+                say(k, n, f"{kind} soak")
+                next_say += round(10.0 / PERIOD)
+        time.sleep(0.2)  # the last answers
+    finally:
+        sys.setswitchinterval(switch)
+    return base
+
+
 def soak(
     seconds: float, kind: str = "zenoh", say: Progress | None = None, priority: int | None = None
 ) -> dict[str, Any]:
@@ -180,87 +190,25 @@ def soak(
     target = np.asarray(prep.target, dtype=float)
     z_box = 0.5 * float(prep.scene.box_size[2])
     n = round(seconds / PERIOD)
-    spawn = mp.get_context("spawn")
-    ready, stop, result = spawn.Queue(), spawn.Event(), spawn.Queue()
     domain = int(np.random.default_rng().integers(100, 230))
-    node_opts: dict[str, Any] = {"domain": domain}
-    drv_opts: dict[str, Any] = {"domain": domain}
-    if kind == "zenoh":
-        ep = f"tcp/127.0.0.1:{free_port()}"
-        node_opts["listen"], drv_opts["connect"] = [ep], [ep]
-    proc = spawn.Process(
-        target=_node_process, args=(kind, node_opts, priority, ready, stop, result), daemon=True
-    )
-    proc.start()
+    node_opts, drv_opts = loopback_endpoints(kind, domain)
     node_summary: dict[str, Any] = {}
-    tr = None
-    first = 0.0
-    try:
-        t_end = time.monotonic() + 180.0
-        while True:
-            try:
-                ready.get(timeout=0.2)
-                break
-            except queue.Empty:
-                if not proc.is_alive() or time.monotonic() > t_end:
-                    raise DataError(
-                        f"bench soak: the node process did not start (exit code {proc.exitcode})"
-                    ) from None
-        if priority is not None:
-            set_scheduling(max(priority - 1, 1))
-        tr = open_transport(kind, **drv_opts)
-        drv = _Driver(tr, joints, np.asarray(prep.q_home, dtype=float), n)
-        # discovery: states every 10 ms (with frames) until the node answers; the run's robot
-        # clock goes on from there (no stamp jump for the node's clock watchdog)
-        t_disc = time.monotonic() + 30.0
-        warm = 0
-        while not drv.got.is_set():
-            stamp = (
-                1.0 + warm * PERIOD
-            )  # (the robot clock starts at 1 s: frames captured before stay positive)
-            drv.state(-1, stamp)  # a state first: a frame ahead of every joint state counts as future
-            drv.frame(stamp - TRACKER_LATENCY, box_position(stamp - TRACKER_LATENCY, target, z_box))
-            warm += 1
-            drv.got.wait(0.01)
-            if time.monotonic() > t_disc:
-                raise DataError(f"bench soak: no command from the node over {kind} within 30 s")
-        drv.base = base = 1.0 + (warm + 1) * PERIOD  # on at once: a pause would trip state_timeout
-        lateness = np.zeros(n)
-        frames = _Frames(base, target, z_box)
-        switch = sys.getswitchinterval()
-        sys.setswitchinterval(5e-5)  # the spin below must not keep the command callback waiting
+    with node_process(
+        ctx, AvoidanceMode.DYNAMIC, node_opts, False, node_summary, priority=priority, sil=False
+    ):
         try:
-            t0 = time.perf_counter() + PERIOD
-            next_say = 0
-            for k in range(n):
-                lateness[k] = wait_until(t0 + k * PERIOD)
-                for tc, pos in frames.due(k):
-                    drv.frame(tc, pos)
-                drv.state(k, base + k * PERIOD)
-                if say is not None and k >= next_say:
-                    say(k, n, f"{kind} soak")
-                    next_say += round(10.0 / PERIOD)
-            time.sleep(0.2)  # the last answers
+            if priority is not None:
+                set_scheduling(max(priority - 1, 1))
+            with open_transport(**drv_opts) as tr:
+                drv = _Driver(tr, joints, np.asarray(prep.q_home, dtype=float), n)
+                base = _drive(drv, n, kind, target, z_box, say)
         finally:
-            sys.setswitchinterval(switch)
-        first = base
-    finally:
-        reset_scheduling()
-        stop.set()
-        try:
-            node_summary = result.get(timeout=30.0)
-        except queue.Empty:
-            node_summary = {}
-        proc.join(timeout=15.0)
-        if proc.is_alive():
-            proc.terminate()
-        if tr is not None:
-            tr.close()
+            reset_scheduling()
     rt = drv.answered - drv.sent
     answered = np.isfinite(rt)
     late = ~answered | (rt > PERIOD)
     lat = node_summary.get("latency", {})
-    ref = _replay(ctx, drv.states, first, target, z_box)
+    ref = _replay(ctx, drv.states, base, target, z_box)
     return {
         "transport": kind,
         "seconds": seconds,
@@ -269,13 +217,13 @@ def soak(
         "lost": int(n - answered.sum()),
         "late": int(late.sum()),
         "late_fraction": float(late.mean()) if n else math.nan,
-        "state_to_command_us": _stats(rt[answered], 1e6),
-        "driver_lateness_us": _stats(lateness, 1e6),
+        "state_to_command_us": latency_summary(rt[answered], 1e6),
+        "driver_lateness_us": latency_summary(drv.lateness, 1e6),
         "node": {name: lat.get(name, {}) for name in lat},
         "node_counts": node_summary.get("counts", {}),
         "node_drops": node_summary.get("drops", {}),
         "node_violations": node_summary.get("violations", {}),
-        "in_process_compute_us": _stats(ref, 1e6),
+        "in_process_compute_us": latency_summary(ref, 1e6),
         "load_average": os.getloadavg()[0],
         "priority": priority,
     }

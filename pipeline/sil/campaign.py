@@ -43,7 +43,8 @@ __all__ = ["TRANSPORTS", "SilRunner", "SilRunners", "run_realtime"]
 TRANSPORTS = ("zenoh", "dds")
 
 
-def _stats(values: Sequence[float], scale: float) -> dict[str, float | int]:
+def latency_summary(values: Sequence[float] | np.ndarray, scale: float) -> dict[str, float | int]:
+    """``n``, ``p50``, ``p99``, ``max`` of latency samples ``values`` times ``scale`` (e.g. 1e6: µs)."""
     v = np.asarray(values, dtype=float) * scale
     if v.size == 0:
         return {"n": 0}
@@ -64,14 +65,19 @@ def _node_process(
     # A SIL plant tracks a box from its launch on (as the in-process host does): an obstacle not
     # seen yet is not a silent tracker. Lockstep runs slower than the wall clock, so there the
     # watchdogs (wall clock) must not fire. After the last trial no joint state comes: stop soon.
-    record, live, priority = (
+    # Without the SIL topics: the node as `pipeline serve` ships it (its default [node]).
+    record, live, priority, sil, lockstep = (
         transport.pop("_record"),
         transport.pop("_live"),
         transport.pop("_priority", None),
+        transport.pop("_sil", True),
+        transport.pop("_lockstep"),
     )
     if priority is not None:
         set_scheduling(priority)  # before the transport's threads start: they inherit it
-    if transport.pop("_lockstep"):
+    if not sil:
+        cfg = NodeConfig()
+    elif lockstep:
         cfg = NodeConfig(
             state_timeout=10.0,
             tracker_timeout=60.0,
@@ -86,7 +92,7 @@ def _node_process(
         AvoidanceMode(mode),
         transport,
         node_config=cfg,
-        sil=True,
+        sil=sil,
         ready=lambda line: ready.put(line),
         stop=stop,
         signals=True,
@@ -96,8 +102,8 @@ def _node_process(
     result.put(summary)
 
 
-def _endpoints(kind: str, domain: int) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Transport options of the node and of the plant, on loopback only."""
+def loopback_endpoints(kind: str, domain: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Transport options of the node and of the plant (or any other client), on loopback only."""
     if kind == "zenoh":
         ep = f"tcp/127.0.0.1:{free_port()}"
         return {"kind": kind, "domain": domain, "listen": [ep]}, {
@@ -111,7 +117,7 @@ def _endpoints(kind: str, domain: int) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 @contextlib.contextmanager
-def _node(
+def node_process(
     ctx: TrialContext,
     mode: AvoidanceMode,
     node_opts: dict[str, Any],
@@ -120,8 +126,12 @@ def _node(
     record: str | None = None,
     live: int | None = None,
     priority: int | None = None,
+    sil: bool = True,
 ) -> Iterator[str]:
-    """A node process for the context's block; its summary lands in ``summary`` at the end."""
+    """A node process (spawned) for the context's block, yielding its ready line; its summary
+    lands in ``summary`` at the end. ``sil``: with the SIL topics and the watchdogs of a SIL
+    campaign (``lockstep``: none that fire); False: the node as ``pipeline serve`` ships it
+    (default ``[node]``). ``priority``: its ``SCHED_FIFO`` priority."""
     spawn = mp.get_context("spawn")
     ready, stop, result = spawn.Queue(), spawn.Event(), spawn.Queue()
     proc = spawn.Process(
@@ -129,7 +139,14 @@ def _node(
         args=(
             ctx,
             int(mode),
-            {**node_opts, "_lockstep": lockstep, "_record": record, "_live": live, "_priority": priority},
+            {
+                **node_opts,
+                "_lockstep": lockstep,
+                "_record": record,
+                "_live": live,
+                "_priority": priority,
+                "_sil": sil,
+            },
             ready,
             stop,
             result,
@@ -215,14 +232,14 @@ class SilRunner:
         self.notify = notify
         self.record, self.live = record, live
         self.priority = priority  # SCHED_FIFO of the node process, the plant one below it (real time)
-        self.node_opts, self.plant_opts = _endpoints(transport, domain)
+        self.node_opts, self.plant_opts = loopback_endpoints(transport, domain)
         self.node_summary: dict[str, Any] = {}
 
     def __call__(self, specs: Sequence[TrialSpec]) -> Iterator[TrialResult]:
         if not specs:
             return
         ctx = self.ctx
-        with _node(
+        with node_process(
             ctx,
             self.mode,
             self.node_opts,
@@ -269,9 +286,9 @@ def _one(
         "lockstep": lockstep,
         "commands": remote.ticks,
         "missed_deadlines": remote.missed,
-        "state_to_command_us": _stats(remote.state_to_command, 1e6),
-        "capture_to_command_ms": _stats(remote.capture_to_command, 1e3),
-        "period_error_us": _stats(period_error, 1e6),
+        "state_to_command_us": latency_summary(remote.state_to_command, 1e6),
+        "capture_to_command_ms": latency_summary(remote.capture_to_command, 1e3),
+        "period_error_us": latency_summary(period_error, 1e6),
     }
     remote.reset(-1 - spec.index, plant.obstacle_names)  # between trials: the node waits, no watchdog
     return result

@@ -20,7 +20,7 @@ import numpy as np
 from pipeline import so3
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.runtime.transport import open_transport
-from pipeline.sil.campaign import _stats, run_realtime
+from pipeline.sil.campaign import latency_summary, run_realtime
 from pipeline.sil.remote import RemoteController
 from pipeline.sim.campaign import sample_trials
 from pipeline.sim.context import TrialContext, prepare
@@ -108,8 +108,8 @@ def run_plant(
                 summary["sil"] = {
                     "commands": remote.ticks,
                     "missed_deadlines": remote.missed,
-                    "state_to_command_us": _stats(remote.state_to_command, 1e6),
-                    "period_error_us": _stats(period_error, 1e6),
+                    "state_to_command_us": latency_summary(remote.state_to_command, 1e6),
+                    "period_error_us": latency_summary(period_error, 1e6),
                 }
                 remote.reset(-1 - spec.index, plant.obstacle_names)
                 yield summary

@@ -924,9 +924,9 @@ def teach_sil(
     context's (its config and robot); ``settings``: :class:`Teacher`'s thresholds."""
     import multiprocessing as mp
 
-    from pipeline.sil.campaign import _endpoints
+    from pipeline.sil.campaign import loopback_endpoints
 
-    rec_opts, plant_opts = _endpoints(transport, domain)
+    rec_opts, plant_opts = loopback_endpoints(transport, domain)
     n_paths = len(paths) if paths is not None else len(teaching_paths())
     spawn = mp.get_context("spawn")
     result = spawn.Queue()
