@@ -23,6 +23,18 @@ import time
 from pathlib import Path
 
 
+def _campaign_figures(m: dict, t_start: float) -> dict:
+    """The figures of one reach campaign's metrics ``m`` begun at ``t_start`` (perf_counter)."""
+    return {
+        "successes": m["successes"],
+        "trials": m["trials"],
+        "reached": m.get("reached"),
+        "min_clearance": m["min_clearance"],
+        "wall_s": time.perf_counter() - t_start,
+        "failed": m.get("failed_trials"),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("out", type=Path)
@@ -95,27 +107,13 @@ def main() -> None:
     if not a.no_inprocess:
         t1 = time.perf_counter()
         m = run_campaign(out / "run_inprocess", specs, ctx, workers=1, run_info={"task": "reach"})
-        fig["inprocess"] = {
-            "successes": m["successes"],
-            "trials": m["trials"],
-            "reached": m.get("reached"),
-            "min_clearance": m["min_clearance"],
-            "wall_s": time.perf_counter() - t1,
-            "failed": m.get("failed_trials"),
-        }
+        fig["inprocess"] = _campaign_figures(m, t1)
         print(f"in process: {m['successes']}/{m['trials']} ({fig['inprocess']['wall_s']:.0f} s)", flush=True)
     if not a.no_sil:
         t1 = time.perf_counter()
         runner = SilRunner(ctx, AvoidanceMode.DYNAMIC, transport=a.transport, lockstep=True)
         m = run_campaign(out / "run_sil", specs, ctx, run_info={"task": "reach"}, runner=runner)
-        fig["sil"] = {
-            "successes": m["successes"],
-            "trials": m["trials"],
-            "reached": m.get("reached"),
-            "min_clearance": m["min_clearance"],
-            "wall_s": time.perf_counter() - t1,
-            "failed": m.get("failed_trials"),
-        }
+        fig["sil"] = _campaign_figures(m, t1)
         print(
             f"SIL lockstep ({a.transport}): {m['successes']}/{m['trials']} ({fig['sil']['wall_s']:.0f} s)",
             flush=True,
