@@ -15,7 +15,7 @@ import pytest
 
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.context import prepare
-from pipeline.sim.threat import NEED_CAP, limit_bound, own_roll_joint
+from pipeline.sim.threat import NEED_CAP, core_point, free_flight, limit_bound, own_roll_joint
 
 
 @pytest.fixture(scope="module", params=[None, "iiwa14"])
@@ -97,9 +97,107 @@ def test_dropping_a_joint_never_shortens_the_bound(arm) -> None:  # type: ignore
     for g in sc.moving_geoms:
         g = int(g)
         p = d.geom_xpos[g] + np.array([0.0, 0.0, 0.02])
+        core = core_point(sc.model, d, g, p)
         body = int(sc.model.geom_bodyid[g])
-        args = (sc, q, np.zeros(7), p, body, 0.03, qdmax, np.radians(1500.0))
-        assert limit_bound(*args, geom=g) >= limit_bound(*args) - 1e-12
+        rest = (body, 0.03, qdmax, np.radians(1500.0))
+        # the geom's bound is its core point's with the invariant joints dropped: never shorter
+        assert limit_bound(sc, q, np.zeros(7), p, *rest, geom=g) >= (
+            limit_bound(sc, q, np.zeros(7), core, *rest) - 1e-12
+        )
+
+
+def test_core_point_is_nearest_on_the_core_and_moves_the_distance() -> None:
+    """The core point of a capsule is the nearest point of its axis segment (a sphere: its
+    centre), and the distance to a probe sphere grows by no more than that point moves under a
+    random joint step (MuJoCo's own signed distance, the point displacement from two postures)."""
+    ctx = load_inputs()
+    prep = prepare(ctx, ball=True)
+    sc = prep.scene
+    m = sc.model
+    rng = np.random.default_rng(3)
+    q0 = np.asarray(prep.q_home, float)
+    for _ in range(20):
+        g = int(rng.choice(sc.moving_geoms))
+        d0 = _kin(prep, q0)
+        c, axis = d0.geom_xpos[g], d0.geom_xmat[g].reshape(3, 3)[:, 2]
+        h = m.geom_size[g][1]
+        probe = c + rng.normal(size=3) * 0.1
+        core = core_point(m, d0, g, probe)
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            s = np.linspace(-h, h, 2001)
+            seg = c[None, :] + s[:, None] * axis[None, :]
+            assert np.linalg.norm(core - probe) <= np.min(np.linalg.norm(seg - probe, axis=1)) + 1e-6
+        # the same material point after a small random joint step
+        q1 = q0 + rng.normal(size=7) * 0.05
+        d1 = _kin(prep, q1)
+        local = d0.geom_xmat[g].reshape(3, 3).T @ (core - c)
+        moved = np.linalg.norm(d1.geom_xpos[g] + d1.geom_xmat[g].reshape(3, 3) @ local - core)
+        r = m.geom_size[g][0]
+
+        capsule = m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE
+        dist = []
+        for d in (d0, d1):
+            cc, ax = d.geom_xpos[g], d.geom_xmat[g].reshape(3, 3)[:, 2]
+            t = np.clip((probe - cc) @ ax, -h, h) if capsule else 0.0
+            dist.append(np.linalg.norm(probe - (cc + t * ax)) - r)
+        assert dist[1] - dist[0] <= moved + 1e-9
+
+
+def test_a_capsule_turned_about_its_end_cap_cannot_move_off_it() -> None:
+    """The LWR's upper arm (link 2) starts at the shoulder, where joint 1's and joint 2's axes
+    meet: an object touching its bottom cap cannot be dodged (no joint moves the cap's centre),
+    while the speed of the touched surface point alone called 3 cm easy."""
+    ctx = load_inputs()
+    prep = prepare(ctx)
+    sc = prep.scene
+    q = np.asarray(prep.q_home, float)
+    d = _kin(prep, q)
+    g = _link_geom(prep, "link2")
+    m = sc.model
+    axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+    j2 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "joint2")
+    ends = [d.geom_xpos[g] + k * m.geom_size[g][1] * axis for k in (-1.0, 1.0)]
+    bottom = min(ends, key=lambda e: float(np.linalg.norm(e - d.xanchor[j2])))
+    assert np.linalg.norm(bottom - d.xanchor[j2]) < 1e-9  # the cap's centre is the shoulder
+    axis = (d.geom_xpos[g] - bottom) / m.geom_size[g][1]  # up the link
+    side = np.cross(axis, [0.0, 0.0, 1.0])
+    side = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    p = bottom - m.geom_size[g][0] * 0.7 * axis + m.geom_size[g][0] * 0.7 * side  # on the cap
+    body = int(m.geom_bodyid[g])
+    qdmax = np.radians(np.asarray(ctx.config.robot.speed_limits_deg, float))
+    args = (sc, q, np.zeros(7), p, body, 0.03, qdmax, np.radians(1500.0))
+    assert limit_bound(*args, geom=g) == NEED_CAP
+    assert limit_bound(*args) < 1.0
+
+
+def test_free_flight_replaces_the_path_after_the_arm_touched_it() -> None:
+    """After the first touch a flying object's path is the ballistic arc from the step before
+    (checked against the closed form), it stays where it comes down to the floor; an untouched
+    object and a sliding one keep their recorded paths."""
+    dt, g, floor = 1e-3, -9.81, 0.04
+    S = 800
+    t = np.arange(S) * dt
+    p0, v0 = np.array([1.0, 0.5, 0.6]), np.array([-3.0, -1.0, 1.0])
+    arc = p0[None, :] + v0[None, :] * t[:, None]
+    arc[:, 2] += 0.5 * g * t**2
+    poses = np.zeros((S, 3, 7))
+    poses[:, :, 3] = 1.0
+    for b in range(3):
+        poses[:, b, :3] = arc
+    c = 200
+    poses[c + 1 :, 0, :3] = arc[c]  # the arm stopped it there
+    poses[c + 1 :, 2, :3] = arc[c]
+    out = free_flight(poses, np.array([c, -1, c]), np.array([True, True, False]), dt, g, floor)
+    assert np.array_equal(out[:, 1], poses[:, 1]) and np.array_equal(out[:, 2], poses[:, 2])
+    assert np.array_equal(out[: c + 1, 0], poses[: c + 1, 0])
+    # from the pose at c with the velocity of the last step: the closed form up to O(dt) in v
+    airborne = np.flatnonzero(arc[:, 2] >= floor + 0.01)
+    k = airborne[airborne > c]
+    assert np.max(np.abs(out[k, 0, :3] - arc[k])) < 5e-3
+    landed = np.flatnonzero(out[:, 0, 2] <= floor + 1e-12)
+    assert landed.size and landed[0] > c
+    assert np.allclose(out[landed[0] :, 0, :3], out[landed[0], 0, :3])
+    assert np.min(out[:, 0, 2]) >= floor - 1e-12
 
 
 @pytest.mark.parametrize("robot", [None, "panda"])

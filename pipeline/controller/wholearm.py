@@ -74,7 +74,9 @@ predictive rows instead:
   the path crosses cannot leave to opposite sides), chosen among ``ESCAPE_DIRS`` directions in the
   plane normal to the path's velocity at ``t̂`` as the one the slowest of them completes soonest
   (its exit distance δ along e, the root of ``Γ̂(w + δ e) = Γ_b`` of :func:`exit_distance`, over
-  the largest speed the joints' bounds give its point along e, ``Σ_j max(c_j lb_j, c_j ub_j)``);
+  the largest speed the joints' bounds give its point along e, ``Σ_j max(c_j lb_j, c_j ub_j)``;
+  a link that no joint moves along e — the base column on joint 1's axis, which nothing moves —
+  is not timed but counted, and the direction leaving the fewest links stuck wins first);
   the last tick's e is kept unless a candidate is ``ESCAPE_HYSTERESIS`` sooner (kept in the
   workspace, so that noise in a near-zero miss distance cannot flip the side). Its row:
   ``eᵀ J_p q̇ ≥ k δ / τ``, τ = max(t̂ − ``predict_lead``, 1/α) the time left, k = ``predict_gain``
@@ -822,10 +824,14 @@ def _escape_time(
     lb: np.ndarray,
     ub: np.ndarray,
     gb: float,
-) -> float:  # pragma: no cover - compiled
-    """The time [s] the slowest link inside the predicted envelope needs to leave it along ``e``
-    at the largest speed the joints' bounds give its point along ``e``."""  # fmt: skip
+) -> tuple[int, float]:  # pragma: no cover - compiled
+    """(links inside the predicted envelope that cannot move along ``e`` at all, the time [s] the
+    slowest of the others needs to leave it along ``e`` at the largest speed the joints' bounds
+    give its point along ``e``). A link no joint moves along ``e`` (the base column on joint 1's
+    axis, which no joint moves at all) is counted, not timed: it must not make every direction
+    equally bad for the links that can get out."""  # fmt: skip
     worst = 0.0
+    stuck = 0
     for li in range(pws.shape[0]):
         if pws[li, _PV] == 0.0 or not (pws[li, _PG] < gb):
             continue
@@ -841,11 +847,12 @@ def _escape_time(
             cj = e0 * pws[li, _PJ + j] + e1 * pws[li, _PJ + n + j] + e2 * pws[li, _PJ + 2 * n + j]
             vmax += max(cj * lb[j], cj * ub[j])
         if not (vmax > 1e-9):
-            return np.inf
+            stuck += 1
+            continue
         t = d / vmax
         if t > worst:
             worst = t
-    return worst
+    return stuck, worst
 
 
 @njit(cache=True)
@@ -968,8 +975,9 @@ def _choose_escape(
     esc: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """The escape direction ``esc`` (3,) across the path at the deepest link ``lstar``: of
-    ESCAPE_DIRS candidates the one the slowest link inside completes soonest, the last tick's
-    kept unless a candidate is ESCAPE_HYSTERESIS sooner."""  # fmt: skip
+    ESCAPE_DIRS candidates the one along which the fewest links inside cannot move at all, and of
+    those the one the slowest link inside completes soonest; the last tick's kept unless a
+    candidate is ESCAPE_HYSTERESIS sooner (or leaves fewer links stuck)."""  # fmt: skip
     ux, uy, uz = pws[lstar, _PU], pws[lstar, _PU + 1], pws[lstar, _PU + 2]
     un = math.sqrt(ux * ux + uy * uy + uz * uz)
     ux, uy, uz = ux / un, uy / un, uz / un
@@ -983,15 +991,16 @@ def _choose_escape(
     an = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     a0, a1, a2 = a0 / an, a1 / an, a2 / an
     b0, b1, b2 = uy * a2 - uz * a1, uz * a0 - ux * a2, ux * a1 - uy * a0
+    nbest = 1 << 30
     tbest = np.inf
     e0 = e1 = e2 = 0.0
     for j in range(ESCAPE_DIRS):
         th = 2.0 * math.pi * j / ESCAPE_DIRS
         ct, st = math.cos(th), math.sin(th)
         f0, f1, f2 = ct * a0 + st * b0, ct * a1 + st * b1, ct * a2 + st * b2
-        tj = _escape_time(f0, f1, f2, pws, X, spheres, row, c, n, lb, ub, gb)
-        if tj < tbest:
-            tbest = tj
+        nj, tj = _escape_time(f0, f1, f2, pws, X, spheres, row, c, n, lb, ub, gb)
+        if nj < nbest or (nj == nbest and tj < tbest):  # fewest links stuck, then soonest
+            nbest, tbest = nj, tj
             e0, e1, e2 = f0, f1, f2
     # the last tick's direction (made ⊥ u again) stays unless a candidate is clearly sooner
     du = esc[0] * ux + esc[1] * uy + esc[2] * uz
@@ -999,8 +1008,8 @@ def _choose_escape(
     pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
     if pn > 0.5:
         p0, p1, p2 = p0 / pn, p1 / pn, p2 / pn
-        tp = _escape_time(p0, p1, p2, pws, X, spheres, row, c, n, lb, ub, gb)
-        if tp <= (1.0 + ESCAPE_HYSTERESIS) * tbest:
+        npv, tp = _escape_time(p0, p1, p2, pws, X, spheres, row, c, n, lb, ub, gb)
+        if npv < nbest or (npv == nbest and tp <= (1.0 + ESCAPE_HYSTERESIS) * tbest):
             e0, e1, e2 = p0, p1, p2
     esc[0], esc[1], esc[2] = e0, e1, e2
 

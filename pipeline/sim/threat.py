@@ -2,7 +2,9 @@
 
 A dodge rate means something only over trials in which the object would have hit the arm had the
 arm not dodged. :func:`assess_threat` answers that for one finished trial: the object's *true*
-recorded path (every physics step, every object) swept against the arm's *nominal* motion, the
+recorded path (every physics step, every object; a thrown ball's path after it first touched
+the arm replaced by its free flight, :func:`free_flight`, so that a failed dodge is judged
+against the throw and not against its bounce off the arm) swept against the arm's *nominal* motion, the
 motion of the ``none`` mode without any object — for the hold task the arm at rest at its home
 posture, for the reach task the joint path the controller follows when it sees no obstacle
 (:func:`nominal_joint_path`, the same compiled tick in the ``none`` mode with an ideal servo).
@@ -15,7 +17,12 @@ The physical limit (:func:`limit_bound`) of a threatened trial: the link must ha
 least the deepest penetration ``δ`` of the nominal arm into the object (moving a body by ``s``
 changes its distance to another by at most ``s``) by the time ``t_deep`` of that penetration,
 starting from the nominal motion when the object is first seen (its launch plus the tracker's
-latency). With the link point's speed bounded by ``V = max_s |Σ_i J_i (q̇max_i + |q̇nom_i|) s_i|``
+latency). The point that must move is the nearest point of the geom's *core* to the object — a
+sphere's centre, a capsule's axis segment (:func:`core_point`): a round geom's distance is its
+core's less its radius, so a joint turning a capsule about its end cap's centre (the LWR's link 2
+about the shoulder, where both joint 1's and joint 2's axes meet) moves its surface points but
+not its surface there, and cannot get it out of an object passing over that cap. With that
+point's speed bounded by ``V = max_s |Σ_i J_i (q̇max_i + |q̇nom_i|) s_i|``
 and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vectors ``s ∈ {−1, 1}⁷``
 (the exact largest point speed over the box of joint rates: the farthest vertex of its zonotope;
 ``J_i`` the columns of the point's position Jacobian at the nominal posture; ``q̈max`` =
@@ -23,9 +30,10 @@ and its acceleration by ``A = max_s |Σ_i J_i q̈max_i s_i|`` over the sign vect
 time it needs is at least
 ``t_need = sqrt(2 δ / A)`` when ``δ ≤ V² / (2A)``, else ``δ / V + V / (2A)``; the time it had is
 ``t_had = t_deep − t_seen``. ``margin = t_had − t_need``: a dodge is *feasible* (not ruled out)
-when it is ≥ 0. Every link geom the nominal arm pushes into an object must get out (each at its
-own deepest penetration, the joints at their limits for it alone): the trial's margin is the
-smallest of these, and that geom's link is the one reported. A joint whose rotation maps the link's geom onto itself does not move the geom at
+when it is ≥ 0. Every link geom the nominal arm pushes into an object must be out of it at every
+step it would be in (each step its own ``δ``, ``t`` and core point, the joints at their limits
+for it alone): the trial's margin is the smallest of these, and that geom's link is the one
+reported. A joint whose rotation maps the link's geom onto itself does not move the geom at
 all, however fast its points go (:func:`own_roll_joint`: the base column about joint 1, the LWR's
 and iiwa's roll links 3, 5, 7 about their own joints, a sphere about an axis through its centre):
 its column is dropped from ``J`` (exact in every posture, that joint's axis being fixed in the
@@ -48,6 +56,8 @@ from pipeline.avoidance.modes import AvoidanceMode
 __all__ = [
     "ThreatResult",
     "assess_threat",
+    "core_point",
+    "free_flight",
     "limit_bound",
     "nominal_joint_path",
     "nominal_link_spheres",
@@ -170,6 +180,37 @@ def nominal_link_spheres(
     return np.array(times), np.array(out), sp[:, 5].copy(), names
 
 
+def free_flight(
+    poses: np.ndarray, touched: np.ndarray, flying: np.ndarray, dt: float, gravity: float, floor: float
+) -> np.ndarray:
+    """The objects' true paths ``poses`` (S, nb, 7) with every flying object's path after it first
+    touched the arm (``touched`` (nb,) its step, < 0: never) replaced by its free flight: from the
+    pose at that step on with the velocity of the step before (no contact force acted yet) under
+    ``gravity`` [m/s², signed, along z] until its centre comes down to ``floor`` [m] (where it then
+    stays; a ball's bounce or roll after landing is not modelled). Without this, the arm that was
+    hit would have deflected the object, and the counterfactual of a failed trial would see the
+    object's bounce off the moving arm instead of the path that threatened the nominal one.
+    ``flying`` (nb,) bool marks the objects this applies to (a thrown ball; a box sliding on the
+    table keeps its recorded path). A new array; ``poses`` is not changed."""
+    out = np.array(poses, dtype=float, copy=True)
+    S = out.shape[0]
+    for b in range(out.shape[1]):
+        c = int(touched[b])
+        if not flying[b] or c < 1 or c >= S - 1:
+            continue
+        v = (out[c, b, :3] - out[c - 1, b, :3]) / dt
+        tau = np.arange(1, S - c) * dt
+        path = out[c, b, :3][None, :] + v[None, :] * tau[:, None]
+        path[:, 2] += 0.5 * gravity * tau**2
+        down = np.flatnonzero(path[:, 2] < floor)
+        if down.size:  # landed: it stays where it came down
+            path[down[0] :] = path[down[0]]
+            path[down[0] :, 2] = floor
+        out[c + 1 :, b, :3] = path
+        out[c + 1 :, b, 3:] = out[c, b, 3:]
+    return out
+
+
 def _joint_speeds(q: np.ndarray, dt: float) -> np.ndarray:
     """|q̇| (T, 7) [rad/s] of a sampled path by finite differences."""
     if len(q) < 2:
@@ -217,6 +258,25 @@ def own_roll_joint(scene: Any, d: Any, geom: int, tol: float = 1e-6) -> int | No
     return qadr.index(int(m.jnt_qposadr[j]))
 
 
+def core_point(m: Any, d: Any, geom: int, point: np.ndarray) -> np.ndarray:
+    """The point of ``geom``'s core nearest to ``point`` (3,) [m, world] on its surface: a sphere's
+    centre, the nearest point of a capsule's axis segment; ``point`` itself for any other kind.
+    A round geom is its core grown by its radius, so its signed distance to an object is the
+    core's distance less the radius, and that distance grows by at most how far the core's nearest
+    point moves (not the surface point: a capsule turning about its end cap's centre moves its
+    surface points and not its surface)."""
+    kind = int(m.geom_type[geom])
+    c = d.geom_xpos[geom]
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return c.copy()
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        axis = d.geom_xmat[geom].reshape(3, 3)[:, 2]
+        h = float(m.geom_size[geom, 1])
+        s = float(np.clip(np.dot(np.asarray(point, float) - c, axis), -h, h))
+        return c + s * axis
+    return np.asarray(point, float).copy()
+
+
 def limit_bound(
     scene: Any,
     q: np.ndarray,
@@ -227,17 +287,25 @@ def limit_bound(
     qdot_max: np.ndarray,
     qddot_max: float,
     geom: int | None = None,
+    data: Any = None,
 ) -> float:
     """Least time [s] (module docstring) for the point ``point`` (3,) [m, world] of ``body`` at
     joint posture ``q`` (7,) to move ``depth`` [m]: joint speeds ≤ ``qdot_max`` (7,) [rad/s] plus the
     nominal ``qdot_nominal`` (7,), accelerations ≤ ``qddot_max`` [rad/s²]. ``geom``: the link's
-    geom the point lies on; a joint that leaves it invariant (:func:`own_roll_joint`) does not
-    count (the time is capped at :data:`NEED_CAP` when no joint is left that moves it)."""
+    geom the point lies on: the speed is that of its core's nearest point (:func:`core_point`), and
+    a joint that leaves it invariant (:func:`own_roll_joint`) does not count (the time is capped
+    at :data:`NEED_CAP` when no joint is left that moves it). ``data``: an ``MjData`` whose
+    kinematics (``mj_kinematics``, ``mj_comPos``) are already those of ``q`` (a caller bounding
+    many points of one posture); None: a private one."""
     m = scene.model
-    d = mujoco.MjData(m)
-    d.qpos[scene.qadr] = q
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
+    d = data
+    if d is None:
+        d = mujoco.MjData(m)
+        d.qpos[scene.qadr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+    if geom is not None:
+        point = core_point(m, d, int(geom), point)
     jp = np.zeros((3, m.nv))
     mujoco.mj_jac(m, d, jp, None, np.asarray(point, float), int(body))
     Jp = jp[:, scene.dadr].copy()
@@ -283,9 +351,9 @@ class _Sweep:
             self.d.qpos[sc.qadr] = q_rec[0]
         self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
         self.pt = np.zeros(3)
-        #: per moving geom that the nominal arm pushes into an object, its deepest point:
+        #: every sample at which the nominal arm's geom is within ``margin`` of an object:
         #: (signed distance, geom, step, object, point on the link)
-        self.per_geom: dict[int, tuple[float, int, int, int, np.ndarray]] = {}
+        self.hits: list[tuple[float, int, int, int, np.ndarray]] = []
         self.first: float | None = None
 
     def _posture(self, s: int) -> np.ndarray:
@@ -318,8 +386,8 @@ class _Sweep:
             if dist < self.best:
                 self.best, self.geom, self.k, self.b = float(dist), g, s, b
                 self.pt = fromto[:3].copy()
-            if dist <= self.margin and dist < self.per_geom.get(g, (math.inf,))[0]:
-                self.per_geom[g] = (float(dist), g, s, b, fromto[:3].copy())
+            if dist <= self.margin:
+                self.hits.append((float(dist), g, s, b, fromto[:3].copy()))
         return low
 
     def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
@@ -397,20 +465,28 @@ def assess_threat(
         gap = np.linalg.norm(poses[idx, b, None, :3] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
         sw.object(b, idx, gap - move, dt)
     best, first_hit = sw.best, sw.first
-    if first_hit is None or sw.geom < 0 or not sw.per_geom:
+    if first_hit is None or sw.geom < 0 or not sw.hits:
         return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
-    # every geom the nominal arm pushes into an object must get out (a link of two geoms: both);
-    # the tightest one binds
+    # every geom the nominal arm pushes into an object must be out of it at every step it would
+    # be in (a link of two geoms: both; the shallow entry as well as the deepest point); the
+    # tightest step binds
     qdmax = np.radians(np.asarray(cfg.robot.speed_limits_deg, float)) * cfg.control.speed_margin
     # the arm's acceleration limit: the controller's own where it has one, else [threat]'s assumption
     accel = cfg.control.accel_limit if cfg.control.accel_limit > 0 else math.radians(tc.joint_accel_deg)
     bound: tuple[float, float, float, float, float, int] | None = None  # margin, need, had, depth, t, body
-    for dist, geom, step, b, pt in sw.per_geom.values():
+    dk = mujoco.MjData(m)  # the bound's kinematics, one posture at a time
+    posed = -1
+    for dist, geom, step, b, pt in sorted(sw.hits, key=lambda h: int(rec_of_step[h[2]])):
         body = int(m.geom_bodyid[geom])
         depth = max(tc.margin - dist, 0.0)
         t_deep = float(t_steps[step])
         kr = int(rec_of_step[step])
-        need = limit_bound(sc, q_rec[kr], qd_rec[kr], pt, body, depth, qdmax, accel, geom)
+        if kr != posed:
+            dk.qpos[sc.qadr] = q_rec[kr]
+            mujoco.mj_kinematics(m, dk)
+            mujoco.mj_comPos(m, dk)
+            posed = kr
+        need = limit_bound(sc, q_rec[kr], qd_rec[kr], pt, body, depth, qdmax, accel, geom, data=dk)
         had = t_deep - (float(launch[b]) + cfg.sensing.latency)
         if bound is None or had - need < bound[0]:
             bound = (had - need, need, had, depth, t_deep, body)

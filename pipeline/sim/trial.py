@@ -41,7 +41,7 @@ from pipeline.sim.reach import reach_nominal, start_posture
 from pipeline.sim.scene import launch_box, obstacle_contact
 from pipeline.sim.sensing import tracker_sensor
 from pipeline.sim.spec import BoxLaunch, TrialSpec
-from pipeline.sim.threat import assess_threat
+from pipeline.sim.threat import assess_threat, free_flight
 
 __all__ = [
     "BoxEnvelope",
@@ -226,6 +226,8 @@ class Plant:
         self.rec = _Record(self.max_steps // cfg.physics.record_every + 2, len(self.link_names))
         self.hit = np.zeros(m.ngeom, dtype=bool)
         self.contact_flag = self.any_contact = self.sat_flag = False
+        #: per object, the first step it touched a moving link (-1: never): where its free path ends
+        self.touched = np.full(len(self.boxes), -1, dtype=np.int64)
         self.max_dev = 0.0
         self.min_clear = np.inf
         self.fromto = np.zeros(6)
@@ -308,6 +310,7 @@ class Plant:
             if obstacle_contact(d.contact.geom, sc.moving_mask, sc.obstacle_mask, self.hit):
                 self.contact_flag = True
                 self.any_contact = True
+                self._mark_touched(d.contact.geom)
         frames: list[TrackerFrame] = []
         for bx in self.boxes:
             if step < bx.launch_step:
@@ -328,6 +331,16 @@ class Plant:
             for fr in bx.sensor.observe(t, bx.position, bx.orientation):
                 frames.append(TrackerFrame(bx.name, fr.t_capture, fr.position, fr.orientation))
         return frames
+
+    def _mark_touched(self, pairs: np.ndarray) -> None:
+        """Note the step at which each object first touches a moving link (contact ``pairs``)."""
+        mask = self.sc.moving_mask
+        for b, bx in enumerate(self.boxes):
+            if self.touched[b] >= 0:
+                continue
+            g = bx.geom
+            if any((g1 == g and mask[g2]) or (g2 == g and mask[g1]) for g1, g2 in pairs.tolist()):
+                self.touched[b] = self.step
 
     def control_due(self) -> bool:
         """Whether this step is a control instant (``[control] rate``)."""
@@ -557,11 +570,15 @@ def threat_fields(plant: Plant, ctx: TrialContext) -> dict[str, Any]:
     finished plant: ``threatened`` (bool) and ``threat`` (its clearance, time, link and the
     physical limit's ``need`` / ``had`` / ``margin`` [s])."""
     launch = np.array([bx.launch_step * plant.dt for bx in plant.boxes])
+    flying = np.array([bx.ball for bx in plant.boxes], dtype=bool)
+    floor = plant.cfg.ball.radius  # a ball's centre resting on the table top (z = 0)
+    gz = float(plant.m.opt.gravity[2])
+    poses = free_flight(plant.truth[: plant.step + 1], plant.touched, flying, plant.dt, gz, floor)
     res = assess_threat(
         plant.prep,
         ctx,
         plant.spec,
-        plant.truth[: plant.step + 1],
+        poses,
         launch,
         plant.dt,
         plant.cfg.physics.record_every * plant.dt,
