@@ -63,6 +63,7 @@ __all__ = [
     "notable_trials",
     "run_metrics",
     "threat_stats",
+    "threat_text",
     "trial_stem",
 ]
 
@@ -437,6 +438,19 @@ class Aggregate:
     def success_rate(self) -> float | None:
         """successes / trials; None without trials."""
         return self.successes / self.trials if self.trials else None
+
+
+def threat_text(metrics: Mapping[str, Any]) -> str:
+    """``threatened k/n (r %), dodged j/k (feasible a/b)`` of a mode's ``metrics/1`` entry (its
+    ``threatened`` block); empty when the trials do not record it. The one wording of the threat
+    rate for the command line and the report."""
+    th = metrics.get("threatened")
+    if not isinstance(th, Mapping):
+        return ""
+    return (
+        f"threatened {th['count']}/{th['trials']} ({100 * (th['fraction'] or 0.0):.0f} %), "
+        f"dodged {th['successes']}/{th['count']} (feasible {th['feasible_successes']}/{th['feasible']})"
+    )
 
 
 def aggregate(trials: Sequence[TrialSummary], avoidance: str | None = None) -> Aggregate:

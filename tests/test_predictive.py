@@ -122,10 +122,40 @@ def test_pack_refuses_bad_predictive_params():
         {"predict_horizon": 0.0},
         {"predict_reach": 1.5},
         {"predict_gain": 0.0},
+        {"predict_accel": -1.0},
         {"motion": (math.inf,)},
     ):
         with pytest.raises(DataError):
             pack_wholearm(_params(m, **kw))
+
+
+def _simulate_travel(d: float, v0: float, v: float, a: float, dt: float = 1e-5) -> float:
+    """Bang-bang by time steps: full acceleration towards the goal up to v (an independent check)."""
+    x, vel, t = 0.0, v0, 0.0
+    while x < d:
+        vel = min(vel + a * dt, v)
+        x += vel * dt
+        t += dt
+    return t
+
+
+@pytest.mark.parametrize(
+    ("d", "v0", "v", "a"),
+    [(0.1, 0.0, 1.0, 20.0), (0.01, 0.0, 1.0, 20.0), (0.1, 0.5, 1.0, 20.0), (0.1, -0.8, 1.0, 20.0),
+     (0.002, -0.8, 1.0, 20.0), (0.3, 1.0, 1.0, 5.0)],
+)  # fmt: skip
+def test_travel_time_is_the_bang_bang_time(d: float, v0: float, v: float, a: float) -> None:
+    """The escape-time estimate from the speed now equals a stepped bang-bang profile (stop first
+    when moving the wrong way) and never beats the constant top speed from the start."""
+    from pipeline.controller.wholearm import _travel_time
+
+    t = _travel_time(d, v0, v, a)
+    assert t == pytest.approx(_simulate_travel(d, v0, v, a), abs=1e-4)
+    assert t >= d / v - 1e-12
+    assert _travel_time(d, v0, v, 0.0) == pytest.approx(d / v)  # no acceleration given: the old d / v
+    # moving towards the goal never takes longer than from rest, moving away never shorter
+    assert _travel_time(d, abs(v0), v, a) <= _travel_time(d, 0.0, v, a) + 1e-12
+    assert _travel_time(d, -abs(v0), v, a) >= _travel_time(d, 0.0, v, a) - 1e-12
 
 
 # ----------------------------------------------------------------------------- the tick

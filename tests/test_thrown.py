@@ -179,6 +179,15 @@ def test_threat_flag_of_a_ball_at_the_arm_and_one_aimed_away(ctx) -> None:  # ty
     # the same throw at the arm in the dynamic mode: the threat is the counterfactual, still there
     dyn = simulate_trial(_ball_spec(ctx, flange, np.array([0.0, 4.0, -1.0]), 0.3, "dynamic"), ctx).summary
     assert dyn["threatened"] is True
+    # the counterfactual is the throw's, not the bounce's: the none arm that was hit and the
+    # dodging one are judged against the same free flight (equal up to the integrator's O(dt))
+    assert dyn["success"] is True
+    a, b = at["threat"], dyn["threat"]
+    assert a["link"] == b["link"]
+    assert a["depth"] == pytest.approx(b["depth"], abs=2e-3)
+    assert a["margin"] == pytest.approx(b["margin"], abs=5e-3)
+    # and deeper than the recorded path of the hit arm allowed: the bounce stopped the ball
+    assert a["depth"] > -at["min_clearance"] + 0.01
 
 
 def test_threat_flag_of_a_box(ctx) -> None:  # type: ignore[no-untyped-def]

@@ -74,7 +74,9 @@ predictive rows instead:
   the path crosses cannot leave to opposite sides), chosen among ``ESCAPE_DIRS`` directions in the
   plane normal to the path's velocity at ``t̂`` as the one the slowest of them completes soonest
   (its exit distance δ along e, the root of ``Γ̂(w + δ e) = Γ_b`` of :func:`exit_distance`, over
-  the largest speed the joints' bounds give its point along e, ``Σ_j max(c_j lb_j, c_j ub_j)``;
+  the largest speed the joints' bounds give its point along e, ``Σ_j max(c_j lb_j, c_j ub_j)``,
+  reached from its speed along e now ``Σ_j c_j q̇_j`` (the last command) at the point acceleration
+  ``Σ_j |c_j| predict_accel``: a side the link is moving away from costs the time to stop first;
   a link that no joint moves along e — the base column on joint 1's axis, which nothing moves —
   is not timed but counted, and the direction leaving the fewest links stuck wins first);
   the last tick's e is kept unless a candidate is ``ESCAPE_HYSTERESIS`` sooner (kept in the
@@ -173,6 +175,7 @@ PARAMS = PackedLayout(
             "accel_step",
             1,
         ),  # [rad/s] the most a joint rate may change per tick (acceleration x period; 0: any)
+        ("pred_accel", 1),  # [rad/s²] joint acceleration of the escape-time estimate (0: speed now ignored)
     ]
 )
 W_ALPHA, W_GON, W_GB = PARAMS.offset("alpha"), PARAMS.offset("gamma_on"), PARAMS.offset("gamma_barrier")
@@ -191,7 +194,7 @@ W_PLEAD, W_PGAIN, W_PREACH = (
     PARAMS.offset("pred_reach"),
 )
 W_GRAV, W_FMARG = PARAMS.offset("gravity"), PARAMS.offset("flight_margin")
-W_ASTEP = PARAMS.offset("accel_step")
+W_ASTEP, W_PACCEL = PARAMS.offset("accel_step"), PARAMS.offset("pred_accel")
 W_ARR = PARAMS.width  # qdot_max (n) | q_min (n) | q_max (n) | motion (K_m, optional)
 
 #: the most path samples of a predictive row (``predict_samples`` is at most this)
@@ -286,6 +289,7 @@ class WholeArmParams:
     gravity: float = 9.81
     flight_margin: float = 0.02
     accel_step: float = 0.0
+    predict_accel: float = 0.0
 
 
 def pack_wholearm(p: WholeArmParams) -> np.ndarray:
@@ -309,11 +313,13 @@ def pack_wholearm(p: WholeArmParams) -> np.ndarray:
         and p.gravity >= 0
         and p.flight_margin >= 0
         and p.accel_step >= 0
+        and p.predict_accel >= 0
     ):
         raise DataError(
             "whole-arm params: predict_speed >= 0, predict_horizon > 0, "
             f"2 <= predict_samples <= {PRED_MAX}, predict_lead >= 0, predict_gain > 0, "
-            "0 < predict_reach <= 1, gravity >= 0, flight_margin >= 0, accel_step >= 0"
+            "0 < predict_reach <= 1, gravity >= 0, flight_margin >= 0, accel_step >= 0, "
+            "predict_accel >= 0"
         )
     if any(math.isinf(v) and v > 0 for v in p.motion):
         raise DataError("whole-arm params: a motion model is NaN, -inf or a finite resting height")
@@ -342,6 +348,7 @@ def pack_wholearm(p: WholeArmParams) -> np.ndarray:
     P[W_GRAV] = p.gravity
     P[W_FMARG] = p.flight_margin
     P[W_ASTEP] = p.accel_step
+    P[W_PACCEL] = p.predict_accel
     P[W_ARR + 3 * n :] = p.motion
     return P
 
@@ -810,6 +817,24 @@ def exit_distance(
     return (-B + math.sqrt(disc)) / A
 
 
+@njit(cache=True, inline="always")
+def _travel_time(d: float, v0: float, v: float, a: float) -> float:  # pragma: no cover - compiled
+    """Least time [s] to travel ``d`` ≥ 0 [m] along a line starting at speed ``v0`` (negative:
+    moving the other way), at most ``v`` > 0 [m/s] and accelerating at most ``a`` [m/s²]; ``a``
+    ≤ 0: at ``v`` at once (``d / v``, the speed now ignored)."""
+    if not (a > 0.0):
+        return d / v
+    t = 0.0
+    if v0 < 0.0:  # stop first, then come back the way it went
+        t = -v0 / a
+        d += 0.5 * v0 * v0 / a
+        v0 = 0.0
+    ramp = 0.5 * (v * v - v0 * v0) / a  # the distance covered while reaching v
+    if d <= ramp:
+        return t + (math.sqrt(v0 * v0 + 2.0 * a * d) - v0) / a
+    return t + (v - v0) / a + (d - ramp) / v
+
+
 @njit(cache=True)
 def _escape_time(
     e0: float,
@@ -824,16 +849,22 @@ def _escape_time(
     lb: np.ndarray,
     ub: np.ndarray,
     gb: float,
+    qdot: np.ndarray,
+    acc: float,
 ) -> tuple[int, float]:  # pragma: no cover - compiled
-    """(links inside the predicted envelope that cannot move along ``e`` at all, the time [s] the
-    slowest of the others needs to leave it along ``e`` at the largest speed the joints' bounds
-    give its point along ``e``). A link no joint moves along ``e`` (the base column on joint 1's
+    """(links that cannot move along ``e`` at all, the time [s] the slowest of the others needs
+    to be out of the predicted envelope along ``e`` at the largest speed the joints' bounds give
+    its point along ``e``, from its speed along ``e`` now). Every link with a predictive row counts,
+    not only those predicted inside: one predicted just outside has to cross the envelope when
+    ``e`` points at it (the larger root of :func:`exit_distance`) and costs nothing when ``e``
+    points away — so that a link flickering in and out of the prediction with the estimate's
+    noise does not flip the side. A link no joint moves along ``e`` (the base column on joint 1's
     axis, which no joint moves at all) is counted, not timed: it must not make every direction
     equally bad for the links that can get out."""  # fmt: skip
     worst = 0.0
     stuck = 0
     for li in range(pws.shape[0]):
-        if pws[li, _PV] == 0.0 or not (pws[li, _PG] < gb):
+        if pws[li, _PV] == 0.0:  # every link with a predictive row: inside, or near the path
             continue
         sb = int(pws[li, _PS])
         d = exit_distance(
@@ -843,13 +874,17 @@ def _escape_time(
         if not (d > 0.0):
             continue
         vmax = 0.0
+        v0 = 0.0  # the point's speed along e now (the last command's joint rates)
+        apt = 0.0  # the most its speed along e changes per second at the joints' acceleration acc
         for j in range(n):
             cj = e0 * pws[li, _PJ + j] + e1 * pws[li, _PJ + n + j] + e2 * pws[li, _PJ + 2 * n + j]
             vmax += max(cj * lb[j], cj * ub[j])
+            v0 += cj * qdot[j]
+            apt += abs(cj) * acc
         if not (vmax > 1e-9):
             stuck += 1
             continue
-        t = d / vmax
+        t = _travel_time(d, min(v0, vmax), vmax, apt)
         if t > worst:
             worst = t
     return stuck, worst
@@ -973,6 +1008,8 @@ def _choose_escape(
     ub: np.ndarray,
     gb: float,
     esc: np.ndarray,
+    qdot: np.ndarray,
+    acc: float,
 ) -> None:  # pragma: no cover - compiled
     """The escape direction ``esc`` (3,) across the path at the deepest link ``lstar``: of
     ESCAPE_DIRS candidates the one along which the fewest links inside cannot move at all, and of
@@ -998,7 +1035,7 @@ def _choose_escape(
         th = 2.0 * math.pi * j / ESCAPE_DIRS
         ct, st = math.cos(th), math.sin(th)
         f0, f1, f2 = ct * a0 + st * b0, ct * a1 + st * b1, ct * a2 + st * b2
-        nj, tj = _escape_time(f0, f1, f2, pws, X, spheres, row, c, n, lb, ub, gb)
+        nj, tj = _escape_time(f0, f1, f2, pws, X, spheres, row, c, n, lb, ub, gb, qdot, acc)
         if nj < nbest or (nj == nbest and tj < tbest):  # fewest links stuck, then soonest
             nbest, tbest = nj, tj
             e0, e1, e2 = f0, f1, f2
@@ -1008,7 +1045,7 @@ def _choose_escape(
     pn = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
     if pn > 0.5:
         p0, p1, p2 = p0 / pn, p1 / pn, p2 / pn
-        npv, tp = _escape_time(p0, p1, p2, pws, X, spheres, row, c, n, lb, ub, gb)
+        npv, tp = _escape_time(p0, p1, p2, pws, X, spheres, row, c, n, lb, ub, gb, qdot, acc)
         if npv < nbest or (npv == nbest and tp <= (1.0 + ESCAPE_HYSTERESIS) * tbest):
             e0, e1, e2 = p0, p1, p2
     esc[0], esc[1], esc[2] = e0, e1, e2
@@ -1038,6 +1075,7 @@ def _predictive_rows(
     esc: np.ndarray,
     m: int,
     c: float,
+    qdot: np.ndarray,
 ) -> tuple[int, int, float, float]:  # pragma: no cover - compiled
     """The predictive rows of the fast obstacle ``row`` (index k, motion model ``mot``) from row
     ``m`` on (module docstring, "Fast objects"); ``esc`` (3,) its escape direction, kept between
@@ -1060,7 +1098,7 @@ def _predictive_rows(
         esc[1] = 0.0
         esc[2] = 0.0
     else:
-        _choose_escape(pws, lstar, X, spheres, row, c, n, lb, ub, gb, esc)
+        _choose_escape(pws, lstar, X, spheres, row, c, n, lb, ub, gb, esc, qdot, P[W_PACCEL])
     # ---- the rows: along the escape direction for a link inside, a predictive barrier for the others
     for li in range(L):
         if pws[li, _PV] == 0.0:
@@ -1134,6 +1172,7 @@ def _barrier_rows(
     Cm: np.ndarray,
     dv: np.ndarray,
     lb: np.ndarray, ub: np.ndarray, path: np.ndarray, pws: np.ndarray, escape: np.ndarray,
+    qdot: np.ndarray,
 ) -> tuple[int, int, float, float, float]:  # pragma: no cover - compiled  # fmt: skip
     """All barrier rows: per obstacle and link the sphere with the smallest Γ_r (into link_gamma),
     a row for it while Γ_r < Γ_on (a fast obstacle: :func:`_predictive_rows`). Returns (rows m,
@@ -1170,7 +1209,7 @@ def _barrier_rows(
         if mot == mot:  # a fast obstacle with a motion model: its predictive rows
             m, sk, gk, gl = _predictive_rows(
                 X, spheres, links, row, mot, k, xanchor, xaxis, jnt, P, link_gamma, grad, Jp, Cm, dv,
-                lb, ub, path, pws, escape[k], m, c,
+                lb, ub, path, pws, escape[k], m, c, qdot,
             )  # fmt: skip
             skipped += sk
             if gk < gmin:
@@ -1348,26 +1387,9 @@ def wholearm_qdot(
     _velocity_bounds(q, P, lb, ub, qdot)
     sphere_centres(xpos, xmat, spheres, X)
     m, skipped, gmin, gmin_l, gmin_k = _barrier_rows(
-        X,
-        spheres,
-        links,
-        rows,
-        xanchor,
-        xaxis,
-        jnt,
-        P,
-        link_gamma,
-        grad,
-        vo,
-        Jp,
-        Cm,
-        dv,
-        lb,
-        ub,
-        path,
-        pws,
-        escape,
-    )
+        X, spheres, links, rows, xanchor, xaxis, jnt, P, link_gamma, grad, vo, Jp, Cm, dv, lb, ub,
+        path, pws, escape, qdot,
+    )  # fmt: skip
     status = qp_solve(
         H, g, lb, ub, Cm[:m], dv[:m], qdot, lam[: 2 * n + m], qinfo, qws, iws, P[W_RELAX], 1e-11, 0
     )

@@ -24,7 +24,7 @@ from pipeline.report.keyframes import KeyframeRenderer, KeyframeUnavailable, dat
 from pipeline.report.metrics import GateResult, ModeRun, trial_rows
 from pipeline.report.obstacle import BoxGeometry, box_geometry, describe
 from pipeline.report.scene import run_scene, scene_mapper
-from pipeline.runs import TrialSummary, notable_trials
+from pipeline.runs import TrialSummary, notable_trials, threat_text
 
 Progress = Callable[[int, int, str], None]
 
@@ -170,14 +170,10 @@ def threat_cells(m: Mapping[str, Any]) -> list[str]:
 
 
 def threat_line(m: Mapping[str, Any]) -> str:
-    """``  threatened k/n (r %), dodged j/k`` for a mode's metrics (empty without the flag)."""
-    th = m.get("threatened")
-    if not isinstance(th, Mapping):
-        return ""
-    return (
-        f"  threatened {th['count']}/{th['trials']} ({100 * (th['fraction'] or 0.0):.0f} %), "
-        f"dodged {th['successes']}/{th['count']}, feasible dodged {th['feasible_successes']}/{th['feasible']}"
-    )
+    """``  threatened k/n (r %), dodged j/k (feasible a/b)`` for a mode's metrics (empty without
+    the flag; :func:`pipeline.runs.threat_text`)."""
+    t = threat_text(m)
+    return f"  {t}" if t else ""
 
 
 def threat_warnings(modes: Mapping[str, Mapping[str, Any]]) -> list[H.Markup]:

@@ -19,6 +19,7 @@ from pipeline.artifacts import check_schema, load_json, make_header, remove_stal
 from pipeline.avoidance.modes import AvoidanceMode
 from pipeline.config import load_config, to_dict
 from pipeline.errors import ConfigError, DataError
+from pipeline.runs import threat_text
 from pipeline.sim import precompile
 from pipeline.sim.campaign import TASKS, iter_specs, run_campaign
 from pipeline.sim.config import DodgeConfig
@@ -164,17 +165,6 @@ def _reach_line(m: dict[str, Any]) -> str:
     )
 
 
-def _threat_line(m: dict[str, Any]) -> str:
-    """``; threatened k/n (r %), dodged j/k`` of a campaign's metrics (empty without the flag)."""
-    th = m.get("threatened")
-    if not isinstance(th, dict):
-        return ""
-    return (
-        f"; threatened {th['count']}/{th['trials']} ({100 * (th['fraction'] or 0.0):.0f} %), "
-        f"dodged {th['successes']}/{th['count']} (feasible {th['feasible_successes']}/{th['feasible']})"
-    )
-
-
 #: Called with the trial's ``.npz`` path and its result as each trial of a campaign is written.
 OnTrial = Callable[[Path, TrialResult], None]
 
@@ -241,7 +231,7 @@ class SimulateResult:
                 f"{mode:>12}: success {_fmt_ci(m)}; min clearance {1000 * mc['min']:.0f} mm "
                 f"(median {1000 * mc['median']:.0f} mm); saturated {1000 * m['time_saturated_mean']:.0f} ms/trial"
                 + _reach_line(m)
-                + _threat_line(m)
+                + (f"; {t}" if (t := threat_text(m)) else "")
             )
         return [*out, *self.warnings, f"run folder: {self.out}"]
 

@@ -317,7 +317,9 @@ class ControlConfig:
     ``predict_horizon`` [s] in ``predict_samples`` samples; each link escapes from the closest
     approach ``predict_lead`` [s] before it at the rate ``predict_gain`` / (time left), asking at
     most ``predict_reach`` of the normal speed its joints allow (``predict_speed`` = inf: off,
-    the reactive rows only). ``accel_limit`` [rad/s²]: each joint rate changes by at most this
+    the reactive rows only); ``predict_accel`` [rad/s²] the joint acceleration with which the
+    escape's side is timed from the link's speed now (26.18 = 1500 deg/s²: a reversal costs the
+    time to stop; 0: every side timed from rest, the speed now ignored). ``accel_limit`` [rad/s²]: each joint rate changes by at most this
     times the control period per tick (a bound of the whole-arm QP; 0: none, the rates may step,
     as validated so far; a deployed arm's limit makes the simulation validate what it can do).
     ``posture``: ``auto`` the home posture chosen by
@@ -346,6 +348,7 @@ class ControlConfig:
     predict_lead: float = bounded(0.05, ge=0, unit="s")
     predict_gain: float = bounded(2.0, gt=0)
     predict_reach: float = bounded(0.9, gt=0, le=1)
+    predict_accel: float = bounded(26.18, ge=0, unit="rad/s²", note="(0: the speed now ignored)")
     accel_limit: float = bounded(0.0, ge=0, unit="rad/s²", note="(0: none)")
     posture: str = "auto"
     posture_seeds: int = bounded(32, ge=1)

@@ -490,6 +490,7 @@ def prepare(
         predict_lead=cc.predict_lead,
         predict_gain=cc.predict_gain,
         predict_reach=cc.predict_reach,
+        predict_accel=cc.predict_accel,
         accel_step=cc.accel_limit * round(1.0 / (cc.rate * cfg.physics.timestep)) * cfg.physics.timestep,
     )
     controls = {
