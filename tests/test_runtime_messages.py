@@ -100,6 +100,56 @@ def test_joint_state_from_a_stock_message_reordered_by_name():
     assert state.stamp == pytest.approx(3.000000005, abs=1e-12)
 
 
+def test_joint_messages_are_the_stock_serializers_bytes():
+    """The joint state / command encoder writes rosbags' fixed layout by offsets (no per-message
+    rosbags call): its bytes must equal the stock serializer's for any names, frame, stamp and
+    values, and the decoder's fast read must agree with the stock parser, falling back to it for
+    any other layout (effort filled, another frame, names reordered, padding not zero)."""
+    rng = np.random.default_rng(11)
+    for k in range(300):
+        n = int(rng.integers(1, 9))
+        names = tuple(f"j{'x' * int(rng.integers(0, 6))}{i}" for i in range(n))
+        frame = ["", "base", "base_link_ü", "abc"][k % 4]
+        stamp = float(rng.uniform(-1e6, 2e9))
+        pos, vel = rng.normal(size=n) * 3, rng.normal(size=n)
+        ours = m.encode_command(JointCommand(stamp, pos, vel), names, frame)
+        sec, nanosec = m.stamp_to_time(stamp)
+        msg = T["sensor_msgs/msg/JointState"](
+            header=T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=frame
+            ),
+            name=list(names),
+            position=pos,
+            velocity=vel,
+            effort=np.zeros(0),
+        )
+        assert ours == bytes(STOCK.serialize_cdr(msg, "sensor_msgs/msg/JointState")), k
+        back = m.decode_joint_state(ours, names)
+        np.testing.assert_array_equal(back.position, pos)
+        np.testing.assert_array_equal(back.velocity, vel)
+        assert back.stamp == m.time_to_stamp(sec, nanosec)
+    # other layouts go through the stock parser and give the same values
+    pos, vel = np.arange(7.0), np.arange(7.0) - 3
+    with_effort = T["sensor_msgs/msg/JointState"](
+        header=T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=4, nanosec=7), frame_id=""
+        ),
+        name=list(NAMES),
+        position=pos,
+        velocity=vel,
+        effort=np.ones(7),
+    )
+    data = bytes(STOCK.serialize_cdr(with_effort, "sensor_msgs/msg/JointState"))
+    got = m.decode_joint_state(data, NAMES)
+    np.testing.assert_array_equal(got.position, pos)
+    np.testing.assert_array_equal(got.velocity, vel)
+    plain = bytearray(m.encode_joint_state(JointState(4.0, pos, vel), NAMES))
+    plain[17] = 0x55  # a padding byte after the empty frame id's NUL: legal CDR, not our layout
+    assert m._joint_layout(NAMES, "").read(bytes(plain)) is None
+    got = m.decode_joint_state(bytes(plain), NAMES)
+    np.testing.assert_array_equal(got.position, pos)
+
+
 @pytest.mark.parametrize(
     ("names", "position", "velocity", "reason"),
     [

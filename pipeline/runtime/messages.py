@@ -234,6 +234,20 @@ def _stamp_of(header: Any) -> float:
 def _joint_msg(
     stamp: float, names: Sequence[str], position: np.ndarray, velocity: np.ndarray, frame_id: str
 ) -> bytes:
+    layout = _joint_layout(tuple(names), frame_id)
+    sec, nanosec = stamp_to_time(stamp)
+    out = bytearray(layout.template)
+    struct.pack_into("<iI", out, 4, sec, nanosec)
+    n = len(names)
+    out[layout.position : layout.position + 8 * n] = np.ascontiguousarray(position, dtype="<f8").tobytes()
+    out[layout.velocity : layout.velocity + 8 * n] = np.ascontiguousarray(velocity, dtype="<f8").tobytes()
+    return bytes(out)
+
+
+def _joint_msg_rosbags(
+    stamp: float, names: Sequence[str], position: np.ndarray, velocity: np.ndarray, frame_id: str
+) -> bytes:
+    """The same message built and serialized by rosbags (the layouts' reference; the tests')."""
     t = typestore().types
     msg = t[JOINT_STATE](
         header=_header(stamp, frame_id),
@@ -243,6 +257,54 @@ def _joint_msg(
         effort=np.zeros(0, dtype=np.float64),
     )
     return serialize(msg, JOINT_STATE)
+
+
+class _JointLayout:
+    """Where a ``JointState`` of fixed names and frame (effort empty) keeps its numbers: the
+    bytes rosbags serializes for it with zero stamp and values (``template``), the byte offsets of
+    the position and velocity arrays; every other byte (header, frame, names, the sequence
+    lengths and their padding) is the same in every such message. Found from rosbags' own output
+    (sentinel values located in it), so the layout is rosbags', not a second CDR writer."""
+
+    def __init__(self, names: tuple[str, ...], frame_id: str) -> None:
+        n = len(names)
+        pos = np.arange(1, n + 1, dtype=np.float64) * np.pi * 1e-3 + 1e3
+        vel = -pos
+        probe = _joint_msg_rosbags(0.0, names, pos, vel, frame_id)
+        self.position = probe.find(pos.astype("<f8").tobytes())
+        self.velocity = probe.find(vel.astype("<f8").tobytes())
+        if self.position < 12 or self.velocity < self.position + 8 * n:
+            raise AssertionError("JointState layout: the arrays were not found where CDR puts them")
+        self.n = n
+        self.template = _joint_msg_rosbags(0.0, names, np.zeros(n), np.zeros(n), frame_id)
+        self.size = len(self.template)
+        t = self.template
+        # the fixed parts a message must repeat byte for byte to be read at these offsets
+        self.fixed = (
+            (0, 4, t[:4]),
+            (12, self.position, t[12 : self.position]),
+            (self.position + 8 * n, self.velocity, t[self.position + 8 * n : self.velocity]),
+            (self.velocity + 8 * n, self.size, t[self.velocity + 8 * n :]),
+        )
+
+    def read(self, data: bytes | bytearray | memoryview) -> tuple[int, int, np.ndarray, np.ndarray] | None:
+        """(sec, nanosec, position, velocity) of ``data`` when it has exactly this layout, else None."""
+        if len(data) != self.size:
+            return None
+        view = memoryview(data)
+        for a, b, want in self.fixed:
+            if view[a:b] != want:
+                return None
+        sec, nanosec = struct.unpack_from("<iI", view, 4)
+        n = self.n
+        pos = np.frombuffer(view, dtype="<f8", count=n, offset=self.position).astype(np.float64)
+        vel = np.frombuffer(view, dtype="<f8", count=n, offset=self.velocity).astype(np.float64)
+        return sec, nanosec, pos, vel
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_layout(names: tuple[str, ...], frame_id: str) -> _JointLayout:
+    return _JointLayout(names, frame_id)
 
 
 def encode_joint_state(state: JointState, names: Sequence[str], frame_id: str = "") -> bytes:
@@ -270,6 +332,16 @@ def _check_vectors(names: Sequence[str], position: np.ndarray, velocity: np.ndar
 
 
 def _decode_joints(data: bytes | memoryview, names: Sequence[str]) -> tuple[float, np.ndarray, np.ndarray]:
+    # the common case first: the layout this node (and a driver like it) writes for these names,
+    # frame "" and no effort, read at its fixed offsets; anything else goes through rosbags
+    if (
+        isinstance(data, bytes | bytearray | memoryview)
+        and (fast := _joint_layout(tuple(names), "").read(data)) is not None
+    ):
+        sec, nanosec, pos, vel = fast
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+            raise MessageError("nonfinite", "NaN or inf in the joint position or velocity")
+        return time_to_stamp(sec, nanosec), pos, vel
     msg = deserialize(data, JOINT_STATE)
     stamp = _stamp_of(msg.header)
     got = list(msg.name)
