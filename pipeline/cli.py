@@ -833,20 +833,29 @@ def bench(
             "--priority", min=1, max=99, help="soak only: SCHED_FIFO priority of the node and the driver."
         ),
     ] = None,
+    watch: Annotated[
+        bool,
+        typer.Option(
+            "--watch",
+            help="soak only: also with a connected Foxglove viewer, then also recording (what watching costs).",
+        ),
+    ] = False,
 ) -> None:
     """Timing and accuracy benchmarks; print figures and ratios against a reference in the same run."""
     import importlib
 
     if trials is not None and name is not BenchName.campaign:
         raise _fail("--trials is an option of `pipeline bench campaign` only")
-    if (seconds is not None or priority is not None) and name is not BenchName.soak:
-        raise _fail("--seconds and --priority are options of `pipeline bench soak` only")
+    if (seconds is not None or priority is not None or watch) and name is not BenchName.soak:
+        raise _fail("--seconds, --priority and --watch are options of `pipeline bench soak` only")
     module = importlib.import_module(f"pipeline.bench.{name.value}")
     extra: dict[str, Any] = {"trials": trials} if trials is not None else {}
     if seconds is not None:
         extra["seconds"] = seconds
     if priority is not None:
         extra["priority"] = priority
+    if watch:
+        extra["watch"] = True
     _emit(module.run(out=out, quick=quick, shapes=shapes, progress=Progress(), **extra))
 
 

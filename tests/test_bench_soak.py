@@ -39,6 +39,20 @@ def test_a_short_soak_answers_every_received_state_once() -> None:
     assert len(lines_of(fig)) == 5
 
 
+def test_a_watched_soak_feeds_a_viewer_and_a_recording() -> None:
+    """``--watch``: a viewer in another process receives the live view's channels while the node
+    answers the driver, and the recording is written; the comparison line names both."""
+    from pipeline.bench.soak import watch_lines
+
+    alone = soak(2.0, "zenoh")
+    watched = soak(2.0, "zenoh", watch="live+record")
+    assert watched["answered"] > 0 and watched["node_counts"]["commands"] == watched["node_counts"]["states"]
+    assert watched["viewer"]["messages"] > 0 and watched["viewer"]["channels"] >= 6
+    assert watched["record_bytes"] > 0
+    (line,) = watch_lines([alone, watched])
+    assert line.startswith("watch live+record:") and "the recording" in line
+
+
 def test_scheduling_requests_are_checked_and_applied() -> None:
     """``--cpu`` / ``--priority``: an impossible request is a clear ConfigError; a possible one is
     applied to this thread (SCHED_FIFO where the system permits it) and undone by reset."""

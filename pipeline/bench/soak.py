@@ -44,7 +44,7 @@ from pipeline.errors import ConfigError, DataError
 from pipeline.runtime import messages
 from pipeline.runtime.node import TOPIC_COMMAND, TOPIC_STATE, obstacle_topic
 from pipeline.runtime.pacing import reset_scheduling, set_scheduling, wait_until
-from pipeline.runtime.transport import Received, open_transport
+from pipeline.runtime.transport import Received, free_port, open_transport
 from pipeline.sil.campaign import latency_summary, loopback_endpoints, node_process
 from pipeline.sim.commands import load_inputs
 from pipeline.sim.trial import build_controller, prepare
@@ -57,6 +57,8 @@ TRACKER_RATE = 240.0  # [Hz]
 TRACKER_LATENCY = 0.008  # [s] capture -> send
 BOX_SPEED = 0.8  # [m/s]
 BOX_SWEEP = 1.2  # [m] the box slides between y_target ± this
+#: ``--watch``: the node alone, then with a connected live viewer, then also recording
+WATCHES = ("", "live", "live+record")
 GOALS = {
     "state_to_command_us_p99": 500.0,
     "period_error_us_p99": 200.0,
@@ -178,12 +180,101 @@ def _drive(drv: _Driver, n: int, kind: str, target: np.ndarray, z_box: float, sa
     return base
 
 
+def _viewer(port: int, stop: Any, result: Any) -> None:  # pragma: no cover - a spawned process
+    """A Foxglove viewer in its own process: connect to the node's live view (retrying while it
+    starts), subscribe to every channel it advertises and read everything until ``stop``; puts
+    (messages, bytes, channels) into ``result``."""
+    import asyncio
+    import json
+
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    async def session() -> tuple[int, int, int]:
+        url = f"ws://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60.0
+        while True:
+            try:
+                ws = await connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None, close_timeout=0.5)  # type: ignore[list-item]
+                break
+            except OSError:
+                if time.monotonic() > deadline or stop.is_set():
+                    return 0, 0, 0
+                await asyncio.sleep(0.2)
+        n = size = 0
+        channels: set[int] = set()
+        async with ws:
+            while not stop.is_set():
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), 0.2)
+                except TimeoutError:
+                    continue
+                except ConnectionClosed:  # the node stopped (the end of its run)
+                    break
+                if isinstance(raw, str):
+                    msg = json.loads(raw)
+                    if msg.get("op") == "advertise":
+                        new = [c["id"] for c in msg["channels"] if c["id"] not in channels]
+                        subs = [{"id": cid, "channelId": cid} for cid in new]
+                        channels.update(new)
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    continue
+                n += 1
+                size += len(raw)
+        return n, size, len(channels)
+
+    result.put(asyncio.run(session()))
+
+
 def soak(
-    seconds: float, kind: str = "zenoh", say: Progress | None = None, priority: int | None = None
+    seconds: float,
+    kind: str = "zenoh",
+    say: Progress | None = None,
+    priority: int | None = None,
+    watch: str = "",
 ) -> dict[str, Any]:
     """Run the soak (module docstring) for ``seconds`` over ``kind``; returns its figures.
     ``priority``: the node process and the driver run at that ``SCHED_FIFO`` priority
-    (:func:`pipeline.runtime.pacing.set_scheduling`; the driver one below the node's)."""
+    (:func:`pipeline.runtime.pacing.set_scheduling`; the driver one below the node's).
+    ``watch``: "" the node alone; ``live``: with its live view (``pipeline serve --live``) and a
+    viewer connected to it in another process that subscribes to every channel; ``live+record``:
+    also recording the session (``--record``, to a temporary MCAP file)."""
+    import multiprocessing as mp
+    import tempfile
+
+    if watch not in WATCHES:
+        raise ConfigError(f"unknown watch {watch!r}; valid: {', '.join(repr(w) for w in WATCHES)}")
+    spawn = mp.get_context("spawn")
+    port = free_port() if watch else None
+    tmp = tempfile.TemporaryDirectory(prefix="dodge_soak_") if "record" in watch else None
+    record = str(Path(tmp.name) / "session.mcap") if tmp is not None else None
+    stop_viewer, viewed = spawn.Event(), spawn.Queue()
+    viewer = spawn.Process(target=_viewer, args=(port, stop_viewer, viewed), daemon=True) if port else None
+    try:
+        fig = _soak(seconds, kind, say, priority, port, record, viewer)
+    finally:
+        stop_viewer.set()
+        if viewer is not None and viewer.pid is not None:
+            viewer.join(10.0)
+    fig["watch"] = watch
+    if viewer is not None:
+        got = viewed.get(timeout=5.0) if not viewed.empty() or viewer.exitcode == 0 else (0, 0, 0)
+        fig["viewer"] = {"messages": got[0], "bytes": got[1], "channels": got[2]}
+    if record is not None and tmp is not None:
+        fig["record_bytes"] = Path(record).stat().st_size if Path(record).exists() else 0
+        tmp.cleanup()
+    return fig
+
+
+def _soak(
+    seconds: float,
+    kind: str,
+    say: Progress | None,
+    priority: int | None,
+    live: int | None,
+    record: str | None,
+    viewer: Any,
+) -> dict[str, Any]:
     ctx = load_inputs()
     prep = prepare(ctx)
     joints = tuple(prep.scene.joint_names)
@@ -194,8 +285,18 @@ def soak(
     node_opts, drv_opts = loopback_endpoints(kind, domain)
     node_summary: dict[str, Any] = {}
     with node_process(
-        ctx, AvoidanceMode.DYNAMIC, node_opts, False, node_summary, priority=priority, sil=False
+        ctx,
+        AvoidanceMode.DYNAMIC,
+        node_opts,
+        False,
+        node_summary,
+        record=record,
+        live=live,
+        priority=priority,
+        sil=False,
     ):
+        if viewer is not None:
+            viewer.start()
         try:
             if priority is not None:
                 set_scheduling(max(priority - 1, 1))
@@ -252,7 +353,7 @@ def _goal(value: float, goal: float) -> str:
 
 def lines_of(fig: dict[str, Any]) -> list[str]:
     """The printed figures of one :func:`soak` result."""
-    kind, node = fig["transport"], fig["node"]
+    kind, node = fig["transport"] + (f" + {fig['watch']}" if fig.get("watch") else ""), fig["node"]
     s2c, drv = fig["state_to_command_us"], fig["driver_lateness_us"]
     comp, ref = node.get("compute_us", {}), fig["in_process_compute_us"]
     per, c2c = node.get("period_error_us", {}), node.get("capture_to_command_ms", {})
@@ -282,6 +383,31 @@ def lines_of(fig: dict[str, Any]) -> list[str]:
     ]
 
 
+def watch_lines(figures: list[dict[str, Any]]) -> list[str]:
+    """What a connected viewer and a recording cost the node, against the node alone (the first)."""
+    ref = figures[0]
+    nan = math.nan
+
+    def arr(fig: dict[str, Any]) -> dict[str, float]:
+        return dict(fig["node"].get("state_to_command_us", {}))
+
+    out = []
+    for fig in figures[1:]:
+        a, r = arr(fig), arr(ref)
+        v = fig.get("viewer", {})
+        extra = f", the viewer got {v.get('messages', 0)} messages ({v.get('bytes', 0) / 1e6:.1f} MB) on {v.get('channels', 0)} channels"
+        if "record_bytes" in fig:
+            extra += f", the recording {fig['record_bytes'] / 1e6:.1f} MB"
+        out.append(
+            f"watch {fig['watch']}: arrival -> publish in the node {a.get('p50', nan):.0f} / p99 "
+            f"{a.get('p99', nan):.0f} µs against {r.get('p50', nan):.0f} / {r.get('p99', nan):.0f} µs alone "
+            f"({a.get('p50', nan) / r.get('p50', nan):.2f}x / {a.get('p99', nan) / r.get('p99', nan):.2f}x); "
+            f"later than 1 ms {100 * fig['late_fraction']:.2f} % against {100 * ref['late_fraction']:.2f} %; "
+            f"lost {fig['lost']}" + extra
+        )
+    return out
+
+
 def run(
     out: Path | None,
     quick: bool,
@@ -289,18 +415,25 @@ def run(
     progress: Progress | None,
     seconds: float | None = None,
     priority: int | None = None,
+    watch: bool = False,
 ) -> list[str]:
     """``pipeline bench soak``: zenoh for ``seconds`` (default :data:`SECONDS`; ``--quick``:
-    :data:`QUICK_SECONDS` on zenoh and on DDS each)."""
+    :data:`QUICK_SECONDS` on zenoh and on DDS each). ``watch``: zenoh three times back to back —
+    the node alone (the reference), with a connected live viewer, and also recording — and what
+    watching costs against the reference."""
     if seconds is not None and not seconds > 0:
         raise ConfigError(f"--seconds must be positive, got {seconds}")
     secs = seconds if seconds is not None else (QUICK_SECONDS if quick else SECONDS)
-    kinds = ("zenoh", "dds") if quick else ("zenoh",)
     say = progress or (lambda done, total, label: None)
-    figures = [soak(secs, kind, say, priority) for kind in kinds]
+    if watch:
+        figures = [soak(secs, "zenoh", say, priority, w) for w in WATCHES]
+    else:
+        figures = [soak(secs, kind, say, priority) for kind in (("zenoh", "dds") if quick else ("zenoh",))]
     lines = [line for fig in figures for line in lines_of(fig)]
+    if watch:
+        lines += watch_lines(figures)
     if out is not None:
-        params = {"seconds": secs, "quick": quick, "priority": priority}
+        params = {"seconds": secs, "quick": quick, "priority": priority, "watch": watch}
         save_json(out, make_header("bench", params=params, runs=figures))
         lines.append(f"wrote {out}")
     return lines
