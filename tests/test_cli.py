@@ -33,7 +33,11 @@ def test_scheduling_options_are_refused_where_they_mean_nothing(tmp_path) -> Non
 
     assert_clean_error(
         run_cli("bench", "lasa", "--priority", "80"),
-        "--seconds and --priority are options of `pipeline bench soak`",
+        "--seconds, --priority and --watch are options of `pipeline bench soak`",
+    )
+    assert_clean_error(
+        run_cli("bench", "runtime", "--watch"),
+        "--seconds, --priority and --watch are options of `pipeline bench soak`",
     )
     assert_clean_error(run_cli("simulate", "-o", out, "--priority", "80"), "--priority need --transport")
     assert_clean_error(
