@@ -78,7 +78,10 @@ predictive rows instead:
   reached from its speed along e now ``Σ_j c_j q̇_j`` (the last command) at the point acceleration
   ``Σ_j |c_j| predict_accel``: a side the link is moving away from costs the time to stop first;
   a link that no joint moves along e — the base column on joint 1's axis, which nothing moves —
-  is not timed but counted, and the direction leaving the fewest links stuck wins first);
+  is not timed but counted, and the direction leaving the fewest links stuck wins first; every
+  link with a predictive row is timed, not only those predicted inside — one predicted just
+  outside costs the time to cross the envelope when e points at it — so that a link flickering in
+  and out of the prediction with the filter's noise does not flip the side);
   the last tick's e is kept unless a candidate is ``ESCAPE_HYSTERESIS`` sooner (kept in the
   workspace, so that noise in a near-zero miss distance cannot flip the side). Its row:
   ``eᵀ J_p q̇ ≥ k δ / τ``, τ = max(t̂ − ``predict_lead``, 1/α) the time left, k = ``predict_gain``
