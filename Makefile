@@ -8,7 +8,7 @@ PIPE   := $(VENV)/bin/pipeline
 STAMP  := $(VENV)/.installed
 OUT    := out
 
-.PHONY: all test test-all lint format bench venv clean data ingest fit envelope simulate report
+.PHONY: all test test-all lint format bench venv clean data ingest fit envelope simulate report thrown
 
 venv: $(STAMP)
 
@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 # ---------------------------------------------------------------- the pipeline on the bundled data
 # `make all` ends with the regression gate on its own report (docs/report.md, "The regression
 # gate"): exit 1, one line per regressed metric, when the campaign does worse than the baseline.
-all: report
+all: report thrown
 
 ingest: $(STAMP)
 	@mkdir -p $(OUT)
@@ -45,6 +45,12 @@ simulate: fit envelope
 report: simulate
 	$(PIPE) report $(OUT)/run -o reports/report.html --model $(OUT)/model.json --demos $(OUT)/demos_ros1.npz \
 		--shape $(OUT)/box_shape.json --cloud data/box_cloud.ply --check reports/baseline.json
+
+# the thrown ball (issue 20): its own campaign, report and gate profile (reports/baseline.json "thrown")
+thrown: fit envelope
+	$(PIPE) simulate -o $(OUT)/thrown --preset thrown --trials 40 --model $(OUT)/model.json \
+		--shape $(OUT)/box_shape.json --avoidance dynamic
+	$(PIPE) report $(OUT)/thrown -o reports/thrown/report.html --check reports/baseline.json
 
 # ---------------------------------------------------------------- checks
 test: $(STAMP)
