@@ -318,9 +318,8 @@ def limit_bound(
 
 class _Sweep:
     """The signed distances of :func:`assess_threat`: the nominal arm (postures ``q_rec`` every
-    ``every`` steps; ``static``: one posture) against the objects' ``poses``; it keeps the first
-    step at or below ``margin`` (:attr:`first` [s]) and the deepest penetration (:attr:`best` [m],
-    its geom, step, object and the point on the link)."""
+    ``every`` steps; ``static``: one posture) against the objects' ``poses``; it keeps the smallest
+    signed distance (:attr:`best` [m]) and every sample at or below ``margin`` (:attr:`hits`)."""
 
     def __init__(
         self,
@@ -340,7 +339,6 @@ class _Sweep:
         self.static, self.margin, self.cut, self.moving = static, margin, cut, moving
         self.geoms, self.qadrs = geoms, qadrs
         self.d = mujoco.MjData(m)
-        self.dt = 0.0
         self.fromto = np.zeros(6)
         self._moving = [int(g) for g in moving]
         # the objects' poses (7 qpos entries each) in one index
@@ -349,12 +347,10 @@ class _Sweep:
         )
         if static:  # the one posture, set once (nothing else writes this MjData's arm)
             self.d.qpos[sc.qadr] = q_rec[0]
-        self.best, self.geom, self.k, self.b = math.inf, -1, -1, 0
-        self.pt = np.zeros(3)
+        self.best = math.inf
         #: every sample at which the nominal arm's geom is within ``margin`` of an object:
         #: (signed distance, geom, step, object, point on the link)
         self.hits: list[tuple[float, int, int, int, np.ndarray]] = []
-        self.first: float | None = None
 
     def _posture(self, s: int) -> np.ndarray:
         """The nominal posture at step ``s`` (linear between the record samples)."""
@@ -376,18 +372,13 @@ class _Sweep:
         mujoco.mj_kinematics(m, d)
         low = math.inf
         geom, distmax, fromto, moving = self.geoms[b], self.cut + 0.05, self.fromto, self._moving
-        t = s * self.dt
         for gi in (gaps <= self.cut).nonzero()[0].tolist():
             g = moving[gi]
             dist = mujoco.mj_geomDistance(m, d, g, geom, distmax, fromto)
             low = min(low, dist)
-            if dist <= self.margin and (self.first is None or t < self.first):
-                self.first = float(t)
-            if dist < self.best:
-                self.best, self.geom, self.k, self.b = float(dist), g, s, b
-                self.pt = fromto[:3].copy()
             if dist <= self.margin:
                 self.hits.append((float(dist), g, s, b, fromto[:3].copy()))
+        self.best = min(self.best, low)
         return low
 
     def object(self, b: int, idx: np.ndarray, gap: np.ndarray, dt: float) -> None:
@@ -395,7 +386,6 @@ class _Sweep:
         pre-filter's bounding-sphere gaps): coarse to fine, every ``every``-th step near the arm
         first, the steps between two samples only where a sample is within ``margin + (object
         speed + 2 m/s) x spacing`` (a Lipschitz bound: nothing between can come closer)."""
-        self.dt = dt
         near = np.flatnonzero(np.min(gap, axis=1) <= self.cut)
         if near.size == 0:
             return
@@ -464,9 +454,10 @@ def assess_threat(
         C = centres[0 if static else rec_of_step[idx]]  # (n, G, 3) or (G, 3)
         gap = np.linalg.norm(poses[idx, b, None, :3] - C, axis=-1) - rb[moving][None, :] - rb[geoms[b]]
         sw.object(b, idx, gap - move, dt)
-    best, first_hit = sw.best, sw.first
-    if first_hit is None or sw.geom < 0 or not sw.hits:
+    best = sw.best
+    if not sw.hits:
         return ThreatResult(False, float(best) if math.isfinite(best) else reach_cut + 0.05)
+    first_hit = float(min(h[2] for h in sw.hits) * dt)
     # every geom the nominal arm pushes into an object must be out of it at every step it would
     # be in (a link of two geoms: both; the shallow entry as well as the deepest point); the
     # tightest step binds
@@ -476,11 +467,12 @@ def assess_threat(
     bound: tuple[float, float, float, float, float, int] | None = None  # margin, need, had, depth, t, body
     dk = mujoco.MjData(m)  # the bound's kinematics, one posture at a time
     posed = -1
-    for dist, geom, step, b, pt in sorted(sw.hits, key=lambda h: int(rec_of_step[h[2]])):
+    rec_of = (lambda step: 0) if static else (lambda step: int(rec_of_step[step]))  # hold: one posture
+    for dist, geom, step, b, pt in sorted(sw.hits, key=lambda h: rec_of(h[2])):
         body = int(m.geom_bodyid[geom])
         depth = max(tc.margin - dist, 0.0)
         t_deep = float(t_steps[step])
-        kr = int(rec_of_step[step])
+        kr = rec_of(step)
         if kr != posed:
             dk.qpos[sc.qadr] = q_rec[kr]
             mujoco.mj_kinematics(m, dk)
