@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import os
+import queue
 import sys
 import threading
 import time
@@ -246,23 +247,25 @@ def soak(
         raise ConfigError(f"unknown watch {watch!r}; valid: {', '.join(repr(w) for w in WATCHES)}")
     spawn = mp.get_context("spawn")
     port = free_port() if watch else None
-    tmp = tempfile.TemporaryDirectory(prefix="dodge_soak_") if "record" in watch else None
-    record = str(Path(tmp.name) / "session.mcap") if tmp is not None else None
     stop_viewer, viewed = spawn.Event(), spawn.Queue()
     viewer = spawn.Process(target=_viewer, args=(port, stop_viewer, viewed), daemon=True) if port else None
-    try:
-        fig = _soak(seconds, kind, say, priority, port, record, viewer)
-    finally:
-        stop_viewer.set()
-        if viewer is not None and viewer.pid is not None:
-            viewer.join(10.0)
+    with tempfile.TemporaryDirectory(prefix="dodge_soak_") as tmp:
+        record = str(Path(tmp) / "session.mcap") if "record" in watch else None
+        try:
+            fig = _soak(seconds, kind, say, priority, port, record, viewer)
+        finally:
+            stop_viewer.set()
+            if viewer is not None and viewer.pid is not None:
+                viewer.join(10.0)
+        if record is not None:
+            fig["record_bytes"] = Path(record).stat().st_size if Path(record).exists() else 0
     fig["watch"] = watch
     if viewer is not None:
-        got = viewed.get(timeout=5.0) if not viewed.empty() or viewer.exitcode == 0 else (0, 0, 0)
+        try:
+            got = viewed.get(timeout=5.0)
+        except queue.Empty:  # the viewer died before it could report
+            got = (0, 0, 0)
         fig["viewer"] = {"messages": got[0], "bytes": got[1], "channels": got[2]}
-    if record is not None and tmp is not None:
-        fig["record_bytes"] = Path(record).stat().st_size if Path(record).exists() else 0
-        tmp.cleanup()
     return fig
 
 
