@@ -334,14 +334,24 @@ def _check_vectors(names: Sequence[str], position: np.ndarray, velocity: np.ndar
 def _decode_joints(data: bytes | memoryview, names: Sequence[str]) -> tuple[float, np.ndarray, np.ndarray]:
     # the common case first: the layout this node (and a driver like it) writes for these names,
     # frame "" and no effort, read at its fixed offsets; anything else goes through rosbags
-    if (
-        isinstance(data, bytes | bytearray | memoryview)
-        and (fast := _joint_layout(tuple(names), "").read(data)) is not None
-    ):
+    fast = (
+        _joint_layout(tuple(names), "").read(data)
+        if isinstance(data, bytes | bytearray | memoryview)
+        else None
+    )
+    if fast is not None:
         sec, nanosec, pos, vel = fast
-        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
-            raise MessageError("nonfinite", "NaN or inf in the joint position or velocity")
-        return time_to_stamp(sec, nanosec), pos, vel
+        stamp = time_to_stamp(sec, nanosec)
+    else:
+        stamp, pos, vel = _stock_joints(data, names)
+    if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+        raise MessageError("nonfinite", "NaN or inf in the joint position or velocity")
+    return stamp, pos, vel
+
+
+def _stock_joints(data: bytes | memoryview, names: Sequence[str]) -> tuple[float, np.ndarray, np.ndarray]:
+    """Stamp, position and velocity (new arrays, in the order of ``names``) of any ``JointState``
+    through rosbags' parser: names checked and reordered, both vectors of their length."""
     msg = deserialize(data, JOINT_STATE)
     stamp = _stamp_of(msg.header)
     got = list(msg.name)
@@ -358,9 +368,7 @@ def _decode_joints(data: bytes | memoryview, names: Sequence[str]) -> tuple[floa
     if got != list(names):  # the driver's order: reorder by name
         index = {name: i for i, name in enumerate(got)}
         order = np.array([index[name] for name in names])
-        pos, vel = pos[order], vel[order]
-    if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
-        raise MessageError("nonfinite", "NaN or inf in the joint position or velocity")
+        return stamp, pos[order], vel[order]
     return stamp, pos.copy(), vel.copy()
 
 
